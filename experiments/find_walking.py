@@ -1,0 +1,69 @@
+"""Staged CMA-ES search for steady walking at 1.3 m/s (how walk_1p3 was found).
+
+Each stage is a resumable ``reflex-mjx optimize`` run directory under --out;
+stage k starts from the best parameters of stage k-1. Re-running the script
+continues unfinished stages (``--resume`` semantics) and skips finished ones.
+
+    python experiments/find_walking.py --out results/walk --cpu-devices 2
+    python experiments/find_walking.py --out results/walk --popsize 512 \
+        --stages 4:120,10:120,20:80      # on a GPU: large populations are cheap
+"""
+
+import argparse
+import os
+import sys
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="results/walk")
+    ap.add_argument("--start", default=None, help="parameter file to start from")
+    ap.add_argument("--stages", default="4:150,10:150,20:100",
+                    help="comma list duration_s:generations")
+    ap.add_argument("--popsize", type=int, default=32)
+    ap.add_argument("--sigma", type=float, default=0.05)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-wall-s", type=float, default=None,
+                    help="stop all stages (checkpointed) after this much wall time")
+    ap.add_argument("--cpu-devices", type=int, default=0,
+                    help="split the CPU into this many host devices")
+    args = ap.parse_args(argv)
+    if args.cpu_devices > 1:
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                                   f" --xla_force_host_platform_device_count={args.cpu_devices}")
+    from reflex_mjx import optimize, params
+
+    import time
+    t_start = time.time()
+    table = params.default_table()
+    start = params.load(args.start) if args.start else table.nominal
+    for k, st in enumerate(args.stages.split(",")):
+        dur, gens = st.split(":")
+        run_dir = os.path.join(args.out, f"stage{k}_{dur}s")
+        cfg = optimize.OptimizeConfig(popsize=args.popsize, generations=int(gens),
+                                      sigma=args.sigma, seed=args.seed + k,
+                                      duration=float(dur),
+                                      max_wall_s=None if args.max_wall_s is None else
+                                      max(1.0, args.max_wall_s - (time.time() - t_start)))
+        opt = optimize.Optimizer(cfg, start, run_dir)
+        resume = os.path.isfile(os.path.join(run_dir, "checkpoint.pkl"))
+        if resume:
+            import pickle
+            with open(os.path.join(run_dir, "checkpoint.pkl"), "rb") as f:
+                done = pickle.load(f)["gen"] >= int(gens)
+            if done:
+                print(f"stage {k} done, skipping")
+                start = params.load(os.path.join(run_dir, "best.toml"))
+                continue
+        print(f"=== stage {k}: {dur} s x {gens} generations, popsize {args.popsize}",
+              flush=True)
+        ck = opt.run(resume=resume)
+        start = params.load(os.path.join(run_dir, "best.toml"))
+        if ck["gen"] < int(gens):
+            print("stopped by the wall-time budget; re-run to continue", flush=True)
+            return 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""High-level Python API: simulate one walker or a batch from parameters.
+
+Examples:
+  >>> from reflex_mjx import api
+  >>> res = api.simulate("assets/params/geyer_herr_2010.toml", duration=0.2)
+  >>> sorted(res.summary)[:3]
+  ['cost', 'cot_J_per_kg_m', 'distance_m']
+  >>> batch = api.simulate_batch([api.load_params(None)] * 4, duration=0.1)
+  >>> batch["cost"].shape
+  (4,)
+
+Entry points jit here (the library modules never do).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from reflex_mjx import params as params_lib
+from reflex_mjx import sim
+
+
+@dataclasses.dataclass
+class SimulationResult:
+    """Outcome of :func:`simulate`.
+
+    Attributes:
+      summary: JSON-ready dict (duration_s, fell, fall_time_s, distance_m,
+        speed_mps, n_steps, dt, wall_s, cost, ...).
+      record: numpy Record (decimated trajectory) or None.
+      params: (48,) parameter vector used.
+    """
+
+    summary: dict
+    record: sim.Record | None
+    params: np.ndarray
+
+
+def load_params(path) -> np.ndarray:
+    """Validated (48,) vector from a file; None gives the nominal parameters."""
+    if path is None:
+        return params_lib.default_table().nominal.copy()
+    return params_lib.load(path)
+
+
+def _json_scalar(x):
+    x = np.asarray(x)
+    if x.dtype == bool:
+        return bool(x) if x.ndim == 0 else x.tolist()
+    if x.ndim == 0:
+        v = float(x)
+        return None if not np.isfinite(v) else v
+    return [None if not np.isfinite(v) else float(v) for v in x.ravel()]
+
+
+def summary_to_json(out: dict, duration: float, n_steps: int, dt: float,
+                    wall_s: float) -> dict:
+    """Rollout summary (arrays) -> plain JSON-ready dict."""
+    fell = bool(np.asarray(out["fell"]))
+    return {
+        "duration_s": float(duration),
+        "fell": fell,
+        "fall_time_s": float(out["t_walk"]) if fell else None,
+        "distance_m": _json_scalar(out["distance_m"]),
+        "speed_mps": _json_scalar(out["speed_mps"]),
+        "n_steps": int(n_steps),
+        "dt": float(dt),
+        "wall_s": float(wall_s),
+        "steady": bool(np.asarray(out["steady"])),
+        "n_steady_steps": int(out["n_steady_steps"]),
+        "n_heel_strikes": int(out["n_strikes"]),
+        "d_steady_m": _json_scalar(out["d_steady"]),
+        "cost": _json_scalar(out["cost"]),
+        "energy_J": _json_scalar(out["energy_J"]),
+        "cot_J_per_kg_m": _json_scalar(out["cot"]),
+        "v_avg_steady_mps": _json_scalar(out["v_avg"]),
+    }
+
+
+def simulate(params=None, duration: float = 2.0, cfg: sim.SimConfig | None = None,
+             record_every: int = 10, phys: sim.PhysParams | None = None,
+             progress=None) -> SimulationResult:
+    """Simulate one walker.
+
+    Args:
+      params: parameter file path, (48,) vector, or None (nominal).
+      duration: simulated time [s].
+      cfg: simulation config (default SimConfig()).
+      record_every: record every k-th step (0 = summary only).
+      phys: physical parameters (default: the paper's, flat ground).
+      progress: optional callable(fraction_done) for long runs.
+
+    Returns:
+      SimulationResult.
+    """
+    cfg = cfg or sim.SimConfig()
+    vec = params if isinstance(params, np.ndarray) else load_params(params)
+    vec = params_lib.validate(vec)
+    n_steps = sim.n_steps_for(duration, cfg.dt)
+    if record_every < 0:
+        raise ValueError("record_every must be >= 0")
+    env = sim.make_env(cfg)
+    phys = phys or sim.default_phys()
+    t0 = time.time()
+    pv = jnp.asarray(vec, jnp.float32 if not jax.config.jax_enable_x64 else jnp.float64)
+    # long runs go in chunks of simulated time so progress can be shown
+    chunk_steps = n_steps
+    if progress is not None and n_steps > 4000:
+        chunk_steps = 4000 if record_every == 0 else max(record_every,
+                                                         4000 // record_every * record_every)
+    init = jax.jit(lambda v: sim.init_state(env, v, phys))
+    s = init(pv)
+
+    def advance(s, n):
+        def body(c, _):
+            return sim.step(env, pv, phys, c)
+        if record_every > 0:
+            def block(c, _):
+                c, outs = jax.lax.scan(body, c, None, length=record_every)
+                return c, sim._record(c, jax.tree.map(lambda a: a[-1], outs), env.spec)
+            return jax.lax.scan(block, s, None, length=n // record_every)
+        c, _ = jax.lax.scan(lambda c, x: (body(c, x)[0], None), s, None, length=n)
+        return c, None
+
+    adv = jax.jit(advance, static_argnums=1)
+    recs = []
+    done = 0
+    while done < n_steps:
+        n = min(chunk_steps, n_steps - done)
+        if record_every > 0 and n % record_every:
+            n_rec = n - n % record_every
+            if n_rec:
+                s, r = adv(s, n_rec)
+                recs.append(r)
+            s, _ = jax.jit(lambda s, k=n % record_every: _plain(env, pv, phys, s, k))(s)
+        else:
+            s, r = adv(s, n)
+            if r is not None:
+                recs.append(r)
+        done += n
+        if progress is not None:
+            progress(done / n_steps)
+    out = jax.jit(lambda s: sim.summarize(env, s, n_steps * cfg.dt))(s)
+    out = jax.device_get(out)
+    wall = time.time() - t0
+    record = None
+    if recs:
+        record = jax.tree.map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *recs)
+    summary = summary_to_json(out, duration, n_steps, cfg.dt, wall)
+    return SimulationResult(summary=summary, record=record, params=vec)
+
+
+def _plain(env, pv, phys, s, n):
+    c, _ = jax.lax.scan(lambda c, x: (sim.step(env, pv, phys, c)[0], None), s, None, length=n)
+    return c, None
+
+
+def simulate_batch(param_list, duration: float = 2.0, cfg: sim.SimConfig | None = None,
+                   phys: sim.PhysParams | None = None) -> dict:
+    """Evaluate P parameter vectors in one jit-compiled, vmapped call.
+
+    Args:
+      param_list: (P, 48) array or a list of vectors / files.
+      duration: simulated time [s]. cfg, phys: as in :func:`simulate`.
+
+    Returns:
+      dict of numpy arrays with a leading axis P (summaries of sim.summarize).
+    """
+    cfg = cfg or sim.SimConfig()
+    if isinstance(param_list, np.ndarray) and param_list.ndim == 2:
+        vecs = [params_lib.validate(v) for v in param_list]
+    else:
+        vecs = [v if isinstance(v, np.ndarray) else load_params(v) for v in param_list]
+        vecs = [params_lib.validate(v) for v in vecs]
+    if not vecs:
+        raise ValueError("empty batch")
+    n_steps = sim.n_steps_for(duration, cfg.dt)
+    env = sim.make_env(cfg)
+    phys = phys or sim.default_phys()
+    P = jnp.asarray(np.stack(vecs), jnp.float32)
+    fn = jax.jit(jax.vmap(lambda v: sim.evaluate(env, v, phys, n_steps)))
+    return jax.device_get(fn(P))

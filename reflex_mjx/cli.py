@@ -1,0 +1,301 @@
+"""Command line: ``reflex-mjx simulate | optimize | bench | report``.
+
+Bad input (unknown parameter, wrong vector length, out-of-bounds value, NaN,
+non-positive duration/dt, missing or malformed file) prints one line
+``reflex-mjx: error: ...`` and exits with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+
+class UserError(Exception):
+    """An input problem reported as one line."""
+
+
+def _positive(name):
+    def conv(s):
+        try:
+            x = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
+        if not x > 0 or x != x or x == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be positive and finite, got {s}")
+        return x
+    return conv
+
+
+def _pos_int(name):
+    def conv(s):
+        try:
+            x = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {s!r}") from None
+        if x < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {x}")
+        return x
+    return conv
+
+
+def _parse_sets(items) -> dict:
+    """--set section.option=value overrides for SimConfig."""
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise UserError(f"--set expects name=value, got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            val = json.loads(v)
+        except json.JSONDecodeError:
+            val = v
+        if isinstance(val, list):
+            val = tuple(val)
+        out[k.strip()] = val
+    return out
+
+
+def _sim_cfg(args):
+    from reflex_mjx import sim
+
+    try:
+        return sim.with_options(sim.SimConfig(), dt=args.dt, **_parse_sets(args.set))
+    except (ValueError, TypeError) as e:
+        raise UserError(str(e)) from None
+
+
+def _progress_printer(label):
+    import time
+
+    t0 = time.time()
+    last = [-1]
+
+    def show(frac):
+        pct = int(100 * frac)
+        if pct != last[0]:
+            last[0] = pct
+            el = time.time() - t0
+            eta = el / max(frac, 1e-9) * (1 - frac)
+            print(f"\r{label} {pct:3d}%  elapsed {el:6.1f} s  ETA {eta:6.1f} s", end="",
+                  file=sys.stderr, flush=True)
+            if frac >= 1:
+                print(file=sys.stderr)
+    return show
+
+
+def cmd_simulate(args) -> int:
+    from reflex_mjx import api, plots
+
+    cfg = _sim_cfg(args)
+    vec = api.load_params(args.params)
+    record_every = max(1, int(round(args.record_dt / cfg.dt)))
+    res = api.simulate(vec, duration=args.duration, cfg=cfg, record_every=record_every,
+                       progress=_progress_printer("simulate"))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = dict(res.summary)
+    summary["params"] = str(args.params) if args.params else "nominal"
+    if res.record is not None:
+        from reflex_mjx import gait
+
+        summary.update(gait.metrics(res.record, cfg))
+        plots.write_grf_csv(out / "grf.csv", res.record)
+        plots.plot_grf(out / "grf.png", res.record)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    if args.report and res.record is not None:
+        from reflex_mjx import report
+
+        report.make_report(res.record, cfg, out, summary)
+    s = summary
+    fall = f"fell at {s['fall_time_s']:.2f} s" if s["fell"] else "did not fall"
+    print(f"simulated {s['duration_s']} s in {s['wall_s']:.1f} s: {fall}, "
+          f"distance {s['distance_m'][0]:.2f} m, speed {s['speed_mps'][0]:.2f} m/s, "
+          f"steady {s['steady']}, cost {s['cost']:.3f} -> {out}")
+    return 0
+
+
+def cmd_optimize(args) -> int:
+    from reflex_mjx import api, optimize
+
+    cfg_file = {}
+    if args.config:
+        p = Path(args.config)
+        if not p.is_file():
+            raise UserError(f"config file not found: {p}")
+        try:
+            cfg_file = json.loads(p.read_text())
+        except json.JSONDecodeError as e:
+            raise UserError(f"{p}: malformed JSON ({e.msg})") from None
+    fields = {f for f in optimize.OptimizeConfig.__dataclass_fields__}
+    for k in cfg_file:
+        if k not in fields:
+            raise UserError(f"unknown optimize option {k!r} in {args.config}")
+    kw = dict(cfg_file)
+    for k in ("popsize", "generations", "sigma", "seed", "duration", "checkpoint_every",
+              "restart", "stagnation", "dt", "max_wall_s", "chunk"):
+        v = getattr(args, k, None)
+        if v is not None:
+            kw[k] = v
+    if args.v_target is not None:
+        kw["v_target"] = tuple(args.v_target)
+    if args.groups is not None:
+        kw["groups"] = tuple(args.groups.split(","))
+    if args.devices is not None:
+        kw["n_devices"] = args.devices
+    if "v_target" in kw:
+        kw["v_target"] = tuple(kw["v_target"])
+    if "groups" in kw:
+        kw["groups"] = tuple(kw["groups"])
+    try:
+        cfg = optimize.OptimizeConfig(**kw)
+        cfg.validate()
+    except (TypeError, ValueError) as e:
+        raise UserError(str(e)) from None
+    run_dir = args.resume or args.out
+    if run_dir is None:
+        raise UserError("give --out DIR (new run) or --resume DIR")
+    if args.resume:
+        old = json.loads((Path(run_dir) / "config.json").read_text())
+        cfg = optimize.OptimizeConfig(**{
+            **old["optimize"], "v_target": tuple(old["optimize"]["v_target"]),
+            "groups": tuple(old["optimize"]["groups"]),
+            **({"generations": args.generations} if args.generations else {}),
+            **({"max_wall_s": args.max_wall_s} if args.max_wall_s else {})})
+        start = api.load_params(None)
+        from reflex_mjx import params as params_lib
+        start = params_lib.from_mapping(old["start"])
+    else:
+        start = api.load_params(args.params)
+    opt = optimize.Optimizer(cfg, start, run_dir)
+    ck = opt.run(resume=bool(args.resume))
+    print(f"best cost {ck['best_cost']:.4f} (generation {ck['best_gen']}) -> "
+          f"{Path(run_dir) / 'best.toml'}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from reflex_mjx import bench
+
+    return bench.main(args)
+
+
+def cmd_report(args) -> int:
+    from reflex_mjx import api, gait, report
+
+    cfg = _sim_cfg(args)
+    vec = api.load_params(args.params)
+    record_every = max(1, int(round(args.record_dt / cfg.dt)))
+    res = api.simulate(vec, duration=args.duration, cfg=cfg, record_every=record_every,
+                       progress=_progress_printer("simulate"))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = dict(res.summary)
+    summary.update(gait.metrics(res.record, cfg))
+    report.make_report(res.record, cfg, out, summary)
+    print(f"report -> {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="reflex-mjx", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    def sim_args(p):
+        p.add_argument("--params", default=None, help="parameter file (.toml/.json)")
+        p.add_argument("--duration", type=_positive("duration"), default=2.0,
+                       help="simulated time [s]")
+        p.add_argument("--dt", type=_positive("dt"), default=0.0005, help="time step [s]")
+        p.add_argument("--record-dt", type=_positive("record-dt"), default=0.002,
+                       help="recording interval [s]")
+        p.add_argument("--set", action="append", metavar="OPTION=VALUE",
+                       help="model option, e.g. reflex.glu_factor=0.7")
+        p.add_argument("--out", default="results/simulate", help="output directory")
+
+    p = sub.add_parser("simulate", help="simulate one walker, write summary/GRF/plots")
+    sim_args(p)
+    p.add_argument("--report", action="store_true", help="also draw the Fig. 3 report")
+    p.set_defaults(fn=cmd_simulate)
+
+    p = sub.add_parser("report", help="simulate and draw the paper's Fig. 3 report")
+    sim_args(p)
+    p.set_defaults(fn=cmd_report, duration=20.0, out="results/report")
+
+    p = sub.add_parser("optimize", help="CMA-ES search (evosax), resumable")
+    p.add_argument("--params", default=None, help="start parameters (default nominal)")
+    p.add_argument("--config", default=None, help="JSON file of optimize options")
+    p.add_argument("--out", default=None, help="new run directory")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue a run")
+    p.add_argument("--popsize", type=_pos_int("popsize"))
+    p.add_argument("--generations", type=_pos_int("generations"))
+    p.add_argument("--sigma", type=_positive("sigma"))
+    p.add_argument("--seed", type=int)
+    p.add_argument("--duration", type=_positive("duration"))
+    p.add_argument("--dt", type=_positive("dt"))
+    p.add_argument("--v-target", type=float, nargs=2, metavar=("VX", "VY"))
+    p.add_argument("--groups", help="comma list of sagittal,lateral,initial")
+    p.add_argument("--checkpoint-every", dest="checkpoint_every", type=_pos_int("n"))
+    p.add_argument("--restart", choices=("none", "ipop"))
+    p.add_argument("--stagnation", type=_pos_int("stagnation"))
+    p.add_argument("--max-wall-s", dest="max_wall_s", type=_positive("max-wall-s"))
+    p.add_argument("--chunk", type=_pos_int("chunk"))
+    p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
+    p.add_argument("--cpu-devices", type=_pos_int("cpu-devices"),
+                   help="split the CPU into N host devices (e.g. 2 on a 2-core machine)")
+    p.set_defaults(fn=cmd_optimize)
+
+    p = sub.add_parser("bench", help="throughput benchmark (JSON lines)")
+    p.add_argument("--batch", type=_pos_int("batch"), nargs="+", default=[1, 16, 64, 256])
+    p.add_argument("--duration", type=_positive("duration"), default=2.0)
+    p.add_argument("--dt", type=_positive("dt"), default=0.0005)
+    p.add_argument("--repeats", type=_pos_int("repeats"), default=3)
+    p.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
+    p.add_argument("--cpu-devices", type=_pos_int("cpu-devices"), default=None)
+    p.add_argument("--baseline", action="store_true",
+                   help="also time a MuJoCo C rollout of the same MJCF")
+    p.add_argument("--unroll", type=_pos_int("unroll"), default=1)
+    p.set_defaults(fn=cmd_bench)
+    return ap
+
+
+def _setup_devices(argv) -> None:
+    """Host-device split must happen before jax is imported."""
+    n = None
+    for i, a in enumerate(argv):
+        if a == "--cpu-devices" and i + 1 < len(argv):
+            n = argv[i + 1]
+        elif a.startswith("--cpu-devices="):
+            n = a.split("=", 1)[1]
+    if n is not None and n.isdigit() and int(n) > 1:
+        flags = os.environ.get("XLA_FLAGS", "")
+        if "xla_force_host_platform_device_count" not in flags:
+            os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}"
+    if "--device" in argv and argv[argv.index("--device") + 1:][:1] == ["cpu"]:
+        os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    _setup_devices(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    from reflex_mjx.params import ParamError
+
+    try:
+        return args.fn(args)
+    except (UserError, ParamError, FileNotFoundError) as e:
+        print(f"reflex-mjx: error: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
+        print(f"reflex-mjx: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("reflex-mjx: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

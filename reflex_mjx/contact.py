@@ -1,0 +1,237 @@
+"""Compliant 3D foot-ground contact with stiction/sliding (SG2013 Sec. II-B).
+
+Per foot two lumped contacts (heel, ball). The normal force of a lumped contact
+is computed from the penetration of its centre and split equally between its
+two virtual points (0.05 m apart at the heel, 0.10 m at the ball); each virtual
+point carries its own tangential stiction/sliding state with half the
+stiction stiffness. The different tangential forces of the two points produce
+the ground reaction moment about the normal.
+
+Normal (spec D.1):     F_n = k_z dz max(0, 1 - zdot/zdot_max),  dz >= 0
+Sliding (D.2):         F_t = -mu_sl (F_n/2) v_t/|v_t|
+Stiction (D.2, 3D):    F_t = -(k_x/2) dr max(0, 1 + e.v_t/xdot_max), e = dr/|dr|
+slide -> stick when |v_t| < xdot_st (anchor := point); stick -> slide when
+|F_stick| > mu_st F_n/2; no contact resets to slide.
+
+The ground is a plane of arbitrary orientation (``Ground``): depth is measured
+along its normal, so inclines and cross-slopes work in 3D (SG2013 Fig. 2c).
+Depth >= 0 when penetrating (the opposite sign of MJX ``Contact.dist``).
+
+Array shapes: lumped contacts (2, 2) = (foot l/r, heel/ball); virtual points
+(2, 2, 2) = (foot, contact, inner/outer point).
+
+References:
+  [SG2013] Song & Geyer 2013, Sec. II-B. [GEYER-CODE] "Ground Friction Model".
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+from reflex_mjx.types import Array, static_field, struct
+
+
+@struct
+class ContactParams:
+    """Contact constants [SG2013].
+
+    Attributes:
+      k_z: normal stiffness of a lumped contact [N/m] (81.5 kN/m)
+      zdot_max: normal relaxation speed [m/s] (0.03)
+      k_x: stiction stiffness of a lumped contact [N/m] (8.2 kN/m; half per
+        virtual point)
+      xdot_max: stiction relaxation speed [m/s] (0.03)
+      mu_st: stiction limit coefficient (0.9)
+      mu_sl: sliding friction coefficient (0.8)
+      v_stick: slide -> stick speed threshold [m/s] (0.01)
+    """
+
+    k_z: Array
+    zdot_max: Array
+    k_x: Array
+    xdot_max: Array
+    mu_st: Array
+    mu_sl: Array
+    v_stick: Array
+
+
+@struct
+class ContactOptions:
+    """Static contact choices.
+
+    Attributes:
+      stick_clamp: clamp the stiction velocity factor at 0 ([UNRESOLVED] D.2,
+        default True); False reproduces the unclamped Geyer-code law.
+      smooth_width: 0 = exact hybrid law. > 0: sliding direction
+        v_t / sqrt(|v_t|^2 + w^2) with w in m/s and depth softplus-smoothed over
+        w * 1e-2 m (for gradient studies only).
+    """
+
+    stick_clamp: bool = static_field(default=True)
+    smooth_width: float = static_field(default=0.0)
+
+
+@struct
+class Ground:
+    """Ground plane.
+
+    Attributes:
+      normal: (3,) unit outward normal (world)
+      origin: (3,) a point on the plane [m]
+    """
+
+    normal: Array
+    origin: Array
+
+
+@struct
+class ContactState:
+    """Friction state of the 8 virtual points.
+
+    Attributes:
+      stick: (2, 2, 2) 1.0 in stiction, 0.0 sliding/airborne
+      anchor: (2, 2, 2, 3) stiction anchor points (world) [m]
+    """
+
+    stick: Array
+    anchor: Array
+
+
+@struct
+class ContactOutput:
+    """Contact forces.
+
+    Attributes:
+      force: (2, 2, 2, 3) force of the ground on each virtual point (world) [N]
+      normal: (2, 2) normal force of each lumped contact [N]
+      foot_force: (2, 3) total force on each foot (world) [N]
+      foot_moment: (2,) moment about the ground normal through each foot's
+        centre of pressure (free moment) [N m]
+      damping: (2, 2) dF_n/d(zdot) magnitude of each lumped contact,
+        k_z dz / zdot_max while the velocity factor is positive [N s/m]; the
+        simulator integrates this part implicitly.
+    """
+
+    force: Array
+    normal: Array
+    foot_force: Array
+    foot_moment: Array
+    damping: Array
+
+
+def default_params(dtype=jnp.float32) -> ContactParams:
+    a = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return ContactParams(
+        k_z=a(81.5e3), zdot_max=a(0.03), k_x=a(8.2e3), xdot_max=a(0.03),
+        mu_st=a(0.9), mu_sl=a(0.8), v_stick=a(0.01),
+    )
+
+
+def ground_from_slope(pitch: float = 0.0, roll: float = 0.0, dtype=jnp.float32) -> Ground:
+    """Plane through the origin rising by ``pitch`` [rad] along +x and ``roll``
+    [rad] along +y (z = x tan(pitch) + y tan(roll))."""
+    n = jnp.array([-math.tan(pitch), -math.tan(roll), 1.0])
+    n = n / jnp.linalg.norm(n)
+    return Ground(normal=n.astype(dtype), origin=jnp.zeros(3, dtype))
+
+
+def height(p: Array, ground: Ground) -> Array:
+    """Signed height of points (..., 3) above the ground plane [m]."""
+    return jnp.sum((p - ground.origin) * ground.normal, axis=-1)
+
+
+def safe_norm(x: Array, axis: int = -1) -> tuple[Array, Array]:
+    """(|x|, x/|x|) with zero-safe values and gradients (MJX math.norm trick)."""
+    sq = jnp.sum(x * x, axis=axis, keepdims=True)
+    nz = sq > 0.0
+    n = jnp.sqrt(jnp.where(nz, sq, 1.0))
+    n = jnp.where(nz, n, 0.0)
+    unit = x / jnp.where(nz, n, 1.0)
+    return n[..., 0], unit
+
+
+def init_state(p_virtual: Array) -> ContactState:
+    """All points sliding, anchors at the current points."""
+    return ContactState(stick=jnp.zeros(p_virtual.shape[:-1], p_virtual.dtype), anchor=p_virtual)
+
+
+def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Array,
+           v_virtual: Array, cp: ContactParams, ground: Ground,
+           opts: ContactOptions = ContactOptions()) -> tuple[ContactState, ContactOutput]:
+    """Contact forces and the updated stiction state.
+
+    Args:
+      state: friction state of the virtual points.
+      p_center, v_center: (2, 2, 3) lumped contact centres, position [m] and
+        velocity [m/s] (world).
+      p_virtual, v_virtual: (2, 2, 2, 3) virtual points.
+      cp: contact constants. ground: ground plane.
+      opts: static options.
+
+    Returns:
+      (new state, ContactOutput).
+    """
+    n = ground.normal
+    # --- normal force per lumped contact (D.1)
+    depth = -height(p_center, ground)  # >= 0 penetrating
+    zdot = jnp.sum(v_center * n, axis=-1)  # + leaving the ground
+    if opts.smooth_width > 0.0:
+        s = opts.smooth_width * 1e-2
+        depth_eff = s * jnp.logaddexp(0.0, depth / s)
+    else:
+        depth_eff = jnp.maximum(depth, 0.0)
+    fac = 1.0 - zdot / cp.zdot_max
+    fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
+    damping = jnp.where(fac > 0.0, cp.k_z * depth_eff / cp.zdot_max, 0.0)
+    in_contact = depth > 0.0
+    fn_pt = 0.5 * fn[..., None]  # (2, 2, 1) equal split to the 2 virtual points
+
+    # --- tangential kinematics of the virtual points
+    vn = jnp.sum(v_virtual * n, axis=-1, keepdims=True)
+    v_t = v_virtual - vn * n
+    speed, v_dir = safe_norm(v_t)
+    contact_pt = jnp.broadcast_to(in_contact[..., None], speed.shape)
+
+    # --- mode transitions (D.2)
+    def stick_force(anchor):
+        dr = p_virtual - anchor
+        dr = dr - jnp.sum(dr * n, axis=-1, keepdims=True) * n
+        _, e = safe_norm(dr)
+        fac = 1.0 + jnp.sum(e * v_t, axis=-1, keepdims=True) / cp.xdot_max
+        if opts.stick_clamp:
+            fac = jnp.maximum(fac, 0.0)
+        return -0.5 * cp.k_x * dr * fac
+
+    f_st_old = stick_force(state.anchor)
+    f_st_mag, _ = safe_norm(f_st_old)
+    was_stick = state.stick > 0.5
+    breaks = f_st_mag > cp.mu_st * fn_pt[..., 0]
+    catches = speed < cp.v_stick
+    stick = jnp.where(was_stick, ~breaks, catches) & contact_pt
+    new_anchor = jnp.where((stick & ~was_stick)[..., None], p_virtual, state.anchor)
+    new_anchor = jnp.where(contact_pt[..., None], new_anchor, p_virtual)
+
+    # --- tangential force with the new mode
+    f_stick = stick_force(new_anchor)
+    if opts.smooth_width > 0.0:
+        slide_dir = v_t / jnp.sqrt(speed[..., None] ** 2 + opts.smooth_width**2)
+    else:
+        slide_dir = v_dir
+    f_slide = -cp.mu_sl * fn_pt * slide_dir
+    f_t = jnp.where(stick[..., None], f_stick, f_slide)
+    f_t = jnp.where(contact_pt[..., None], f_t, 0.0)
+    f = f_t + fn_pt[..., None] * n  # (2, 2, 2, 3)
+
+    # --- per-foot resultants: total force and free moment about the normal
+    foot_force = jnp.sum(f, axis=(1, 2))
+    w = jnp.broadcast_to(fn_pt, speed.shape)  # normal load of each point
+    w_sum = jnp.sum(w, axis=(1, 2))
+    cop = jnp.sum(w[..., None] * p_virtual, axis=(1, 2)) / jnp.maximum(w_sum, 1e-9)[:, None]
+    lever = p_virtual - cop[:, None, None, :]
+    moment = jnp.sum(jnp.cross(lever, f) * n, axis=(1, 2, 3))
+
+    new_state = ContactState(stick=stick.astype(p_virtual.dtype), anchor=new_anchor)
+    return new_state, ContactOutput(force=f, normal=fn, foot_force=foot_force,
+                                    foot_moment=moment, damping=damping)

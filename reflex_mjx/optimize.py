@@ -1,0 +1,352 @@
+"""CMA-ES over the 48 parameters with whole generations in one XLA call.
+
+The search runs in the unit cube of the parameter bounds (``params.to_unit``);
+a boolean mask of parameter groups selects the free parameters, the others stay
+at the starting values. One generation = ask -> evaluate the population (vmap of
+the rollout, sharded over local devices) -> tell, jit-compiled once.
+
+Run directories hold ``config.json``, ``history.csv``, ``best.toml`` (same
+format as ``assets/params``), ``best.json`` and ``checkpoint.pkl`` (written
+atomically every N generations and on Ctrl-C). Random keys are derived from the
+seed and the generation index, so a resumed run reproduces the uninterrupted
+one exactly.
+
+References:
+  [H2006] Hansen 2006, The CMA evolution strategy: a comparing review.
+  [AH2005] Auger & Hansen 2005, IPOP restarts.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import pickle
+import signal
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from evosax.algorithms import CMA_ES
+
+from reflex_mjx import params as params_lib
+from reflex_mjx import sim
+
+SUMMARY_KEYS = ("cost", "fell", "steady", "t_walk", "cot", "n_strikes", "d_steady")
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizeConfig:
+    """CMA-ES settings.
+
+    Attributes:
+      popsize: population size per CMA-ES run.
+      generations: total generations (over all restarts).
+      sigma: initial step size in the unit cube of the bounds.
+      seed: random seed.
+      duration: simulated time per evaluation [s].
+      v_target: (vx, vy) target speed [m/s].
+      groups: parameter groups that are optimized.
+      checkpoint_every: generations between checkpoints.
+      restart: "none" or "ipop" (restart with twice the population when the
+        best cost stagnates for ``stagnation`` generations or sigma collapses).
+      stagnation: generations without improvement of the best that trigger a
+        restart.
+      n_devices: local devices to shard the population over (None = all).
+      chunk: evaluate at most this many walkers per device in one vectorized
+        batch (larger populations are evaluated in chunks inside the same XLA
+        call; keeps the CPU runtime clear of its large-batch stall). None = 128
+        on CPU, unlimited on accelerators.
+      dt: simulation step [s].
+      max_wall_s: stop (with a checkpoint) once a run has used this much wall
+        time [s]; None = no limit. Resume continues where it stopped.
+    """
+
+    popsize: int = 32
+    generations: int = 100
+    sigma: float = 0.05
+    seed: int = 0
+    duration: float = 10.0
+    v_target: tuple = (1.3, 0.0)
+    groups: tuple = ("sagittal", "lateral", "initial")
+    checkpoint_every: int = 5
+    restart: str = "ipop"
+    stagnation: int = 40
+    n_devices: int | None = None
+    chunk: int | None = None
+    dt: float = 0.0005
+    max_wall_s: float | None = None
+
+    def validate(self) -> None:
+        if self.popsize < 4:
+            raise ValueError(f"popsize must be >= 4, got {self.popsize}")
+        if self.generations < 1:
+            raise ValueError(f"generations must be >= 1, got {self.generations}")
+        if not self.sigma > 0:
+            raise ValueError(f"sigma must be positive, got {self.sigma}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be positive, got {self.duration}")
+        if not self.dt > 0:
+            raise ValueError(f"dt must be positive, got {self.dt}")
+        if self.restart not in ("none", "ipop"):
+            raise ValueError(f"restart must be 'none' or 'ipop', got {self.restart!r}")
+
+
+def pad_to(n: int, k: int) -> int:
+    """Smallest multiple of k that is >= n."""
+    return -(-n // k) * k
+
+
+def default_chunk() -> int | None:
+    """Walkers per vectorized batch: 128 on CPU (the XLA CPU runtime stalls on
+    very large vmapped scans), unlimited elsewhere."""
+    return 128 if jax.default_backend() == "cpu" else None
+
+
+def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
+                         n_devices: int = 1, chunk: int | None = None):
+    """Function (P, 48) values -> dict of (P,) summaries, sharded over devices.
+
+    The population is padded to a multiple of ``n_devices`` (padding repeats the
+    last individual and is dropped again). Not jitted: call inside a jit.
+    """
+    keys = SUMMARY_KEYS
+    chunk = chunk or default_chunk()
+
+    def eval_one(pv):
+        out = sim.evaluate(env, pv, phys, n_steps)
+        return {k: out[k] for k in keys}
+
+    def eval_local(pop):
+        b = pop.shape[0]
+        if chunk is not None and b > chunk:
+            return jax.lax.map(eval_one, pop, batch_size=chunk)
+        return jax.vmap(eval_one)(pop)
+
+    if n_devices <= 1:
+        return eval_local
+
+    from jax.sharding import PartitionSpec as P
+
+    devices = jax.local_devices()[:n_devices]
+    mesh = jax.sharding.Mesh(np.array(devices), ("pop",))
+    sharded = jax.shard_map(eval_local, mesh=mesh, in_specs=P("pop"), out_specs=P("pop"),
+                            check_vma=False)
+
+    def eval_pop(pop):
+        n = pop.shape[0]
+        n_pad = pad_to(n, n_devices)
+        if n_pad != n:
+            pop = jnp.concatenate([pop, jnp.repeat(pop[-1:], n_pad - n, axis=0)])
+        out = sharded(pop)
+        return {k: v[:n] for k, v in out.items()}
+
+    return eval_pop
+
+
+def sanitize(fitness: jax.Array, worst: float) -> jax.Array:
+    """Replace non-finite fitness by the worst finite cost."""
+    return jnp.where(jnp.isfinite(fitness), fitness, worst)
+
+
+class Optimizer:
+    """One CMA-ES optimization (with optional IPOP restarts), resumable."""
+
+    def __init__(self, cfg: OptimizeConfig, start: np.ndarray, run_dir: str | os.PathLike,
+                 sim_cfg: sim.SimConfig | None = None, log=print):
+        cfg.validate()
+        self.cfg = cfg
+        self.log = log
+        self.run_dir = Path(run_dir)
+        self.table = params_lib.default_table()
+        self.start = params_lib.validate(start, self.table)
+        sim_cfg = sim_cfg or sim.SimConfig()
+        sim_cfg = sim.with_options(sim_cfg, dt=cfg.dt,
+                                   **{"cost.v_target": tuple(cfg.v_target)})
+        self.sim_cfg = sim_cfg
+        self.env = sim.make_env(sim_cfg)
+        self.phys = sim.default_phys()
+        self.n_steps = sim.n_steps_for(cfg.duration, cfg.dt)
+        self.mask = self.table.mask(tuple(cfg.groups))
+        self.n_free = int(self.mask.sum())
+        if self.n_free == 0:
+            raise ValueError("no free parameters: check groups")
+        n_dev = cfg.n_devices or len(jax.local_devices())
+        if n_dev > len(jax.local_devices()):
+            raise ValueError(f"{n_dev} devices requested, {len(jax.local_devices())} present")
+        self.n_devices = n_dev
+        self.worst = 2.0 * sim_cfg.cost.c_l
+        self._gen_fns = {}
+
+    # -- vector <-> search space
+    def to_full(self, z):
+        """(n_free,) unit-cube point -> (48,) parameter values (jax)."""
+        full_z = jnp.asarray(params_lib.to_unit(self.start, self.table))
+        full_z = full_z.at[np.where(self.mask)[0]].set(z)
+        return params_lib.from_unit(full_z, self.table)
+
+    def z0(self):
+        return jnp.asarray(params_lib.to_unit(self.start, self.table)[self.mask], jnp.float32)
+
+    def _generation_fn(self, popsize: int):
+        if popsize in self._gen_fns:
+            return self._gen_fns[popsize]
+        es = CMA_ES(population_size=popsize, solution=jnp.zeros(self.n_free, jnp.float32))
+        es_params = es.default_params.replace(std_init=self.cfg.sigma)
+        evaluate = make_population_eval(self.env, self.phys, self.n_steps, self.n_devices,
+                                        self.cfg.chunk)
+
+        def generation(key, state):
+            k_ask, k_tell = jax.random.split(key)
+            pop, state = es.ask(k_ask, state, es_params)
+            pop = jnp.clip(pop, 0.0, 1.0)
+            full = jax.vmap(self.to_full)(pop).astype(jnp.float32)
+            out = evaluate(full)
+            fit = sanitize(out["cost"], self.worst)
+            state, _ = es.tell(k_tell, pop, fit, state, es_params)
+            return state, fit, pop, out
+
+        fn = (es, es_params, jax.jit(generation))
+        self._gen_fns[popsize] = fn
+        return fn
+
+    # -- checkpoints
+    @property
+    def ckpt_path(self) -> Path:
+        return self.run_dir / "checkpoint.pkl"
+
+    def _save_ckpt(self, ck: dict) -> None:
+        tmp = self.ckpt_path.with_suffix(".tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump(ck, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.ckpt_path)
+
+    def _write_best(self, z_best, cost_best, gen) -> None:
+        vec = np.asarray(self.to_full(jnp.asarray(z_best)), np.float64)
+        vec = np.clip(vec, self.table.lo, self.table.hi)
+        header = (f"best of reflex-mjx optimize, generation {gen}, cost {cost_best:.4f}\n"
+                  f"duration {self.cfg.duration} s, dt {self.cfg.dt} s, "
+                  f"v_target {list(self.cfg.v_target)}, seed {self.cfg.seed}")
+        params_lib.save(self.run_dir / "best.toml", vec, self.table, header)
+        params_lib.save(self.run_dir / "best.json", vec, self.table, header)
+
+    def run(self, resume: bool = False) -> dict:
+        """Run (or continue) the optimization; returns the final checkpoint dict."""
+        cfg = self.cfg
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        hist_path = self.run_dir / "history.csv"
+        if resume:
+            if not self.ckpt_path.is_file():
+                raise FileNotFoundError(f"no checkpoint in {self.run_dir}")
+            with open(self.ckpt_path, "rb") as f:
+                ck = pickle.load(f)
+            # drop history rows written after the checkpoint (killed mid-way)
+            if hist_path.is_file():
+                rows = list(csv.reader(open(hist_path)))
+                keep = [rows[0]] + [r for r in rows[1:] if int(r[0]) < ck["gen"]]
+                with open(hist_path, "w", newline="") as f:
+                    csv.writer(f).writerows(keep)
+            self.log(f"resuming {self.run_dir} at generation {ck['gen']}")
+        else:
+            (self.run_dir / "config.json").write_text(json.dumps(
+                {"optimize": dataclasses.asdict(self.cfg),
+                 "start": dict(zip(self.table.names, map(float, self.start), strict=True))},
+                indent=1))
+            with open(hist_path, "w", newline="") as f:
+                csv.writer(f).writerow(["gen", "restart", "popsize", "best_cost",
+                                        "gen_best", "gen_mean", "n_walk", "n_steady",
+                                        "sigma", "gen_s"])
+            ck = None
+
+        root = jax.random.key(cfg.seed)
+        if ck is None:
+            es, es_params, _ = self._generation_fn(cfg.popsize)
+            state = es.init(jax.random.fold_in(root, 2**31 - 1), self.z0(), es_params)
+            ck = {"gen": 0, "restart": 0, "popsize": cfg.popsize,
+                  "state": jax.device_get(state), "best_cost": float("inf"),
+                  "best_z": np.asarray(self.z0()), "best_gen": 0, "last_improve": 0}
+
+        interrupted = {"flag": False}
+
+        def on_sigint(signum, frame):
+            interrupted["flag"] = True
+
+        old = signal.signal(signal.SIGINT, on_sigint)
+        try:
+            self._loop(ck, root, hist_path, interrupted)
+        finally:
+            signal.signal(signal.SIGINT, old)
+        return ck
+
+    def _loop(self, ck, root, hist_path, interrupted):
+        cfg = self.cfg
+        es, es_params, gen_fn = self._generation_fn(ck["popsize"])
+        state = jax.tree.map(jnp.asarray, ck["state"])
+        t_run = time.time()
+        gens_done = 0
+        while ck["gen"] < cfg.generations:
+            g = ck["gen"]
+            key = jax.random.fold_in(root, g)
+            t0 = time.time()
+            state, fit, pop, out = gen_fn(key, state)
+            # host round trip: keeps input placement/dtypes identical every call,
+            # so the generation never recompiles
+            state = jax.tree.map(jnp.asarray, jax.device_get(state))
+            fit = np.asarray(fit)
+            dt_gen = time.time() - t0
+            gens_done += 1
+            i_best = int(np.argmin(fit))
+            if fit[i_best] < ck["best_cost"]:
+                ck["best_cost"] = float(fit[i_best])
+                ck["best_z"] = np.asarray(pop[i_best])
+                ck["best_gen"] = g
+                ck["last_improve"] = g
+                self._write_best(ck["best_z"], ck["best_cost"], g)
+            n_walk = int(np.sum(~np.asarray(out["fell"])))
+            n_steady = int(np.sum(np.asarray(out["steady"])))
+            sigma = float(state.std)
+            with open(hist_path, "a", newline="") as f:
+                csv.writer(f).writerow([g, ck["restart"], ck["popsize"], ck["best_cost"],
+                                        float(fit[i_best]), float(np.mean(fit)), n_walk,
+                                        n_steady, sigma, round(dt_gen, 3)])
+            ck["gen"] = g + 1
+            per_gen = (time.time() - t_run) / gens_done
+            eta = per_gen * (cfg.generations - ck["gen"])
+            self.log(f"gen {g:4d} | best {ck['best_cost']:8.3f} | gen best {fit[i_best]:8.3f}"
+                     f" mean {np.mean(fit):8.3f} | walk {n_walk:3d}/{len(fit)} steady "
+                     f"{n_steady:3d} | t_walk max {float(np.max(out['t_walk'])):5.2f} s | "
+                     f"sigma {sigma:.4f} | {dt_gen:6.2f} s/gen | ETA {eta / 60:6.1f} min")
+            # restarts (IPOP): stagnation or collapsed step size
+            if cfg.restart == "ipop" and ck["gen"] < cfg.generations and (
+                    g - ck["last_improve"] >= cfg.stagnation or sigma < 1e-4):
+                ck["restart"] += 1
+                ck["popsize"] *= 2
+                ck["last_improve"] = g
+                self.log(f"restart {ck['restart']}: popsize {ck['popsize']}")
+                es, es_params, gen_fn = self._generation_fn(ck["popsize"])
+                state = es.init(
+                    jax.random.fold_in(jax.random.fold_in(root, 2**31 - 1), ck["restart"]),
+                    jnp.asarray(ck["best_z"]), es_params)
+                state = jax.tree.map(jnp.asarray, jax.device_get(state))
+            ck["state"] = jax.device_get(state)
+            last = ck["gen"] >= cfg.generations
+            out_of_time = (cfg.max_wall_s is not None
+                           and time.time() - t_run + per_gen > cfg.max_wall_s)
+            if (interrupted["flag"] or last or out_of_time
+                    or ck["gen"] % cfg.checkpoint_every == 0):
+                self._save_ckpt(ck)
+            if out_of_time and not last:
+                self.log(f"wall-time budget reached: checkpoint saved at generation "
+                         f"{ck['gen']}")
+                return
+            if interrupted["flag"]:
+                self.log(f"interrupted: checkpoint saved at generation {ck['gen']}; "
+                         f"continue with --resume {self.run_dir}")
+                sys.exit(130)

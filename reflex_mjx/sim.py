@@ -1,0 +1,634 @@
+"""The neuromechanical walker: MJX rigid bodies + JAX muscles, contact, reflexes.
+
+One step (the "split step" of MJX, no one-step lag for the custom forces):
+
+  fwd_position -> fwd_velocity -> [contact, sensors, delays, reflexes,
+  muscles, joint limits] -> fwd_actuation -> fwd_acceleration -> euler
+
+The soft joint-stop damping (spec D.4) is integrated implicitly by handing its
+velocity coefficient to MuJoCo's Euler integrator as per-step ``dof_damping``
+(the full stop torque is applied explicitly; the integrator's (M + dt D)
+solve adds the implicit correction), which keeps the very stiff stop damping
+(w_max = 1 deg/s) stable at dt = 0.5 ms.
+
+Everything is for one walker; batching is ``jax.vmap`` in the callers. The
+library never jits.
+
+References:
+  [SG2013] Song & Geyer 2013. [GH2010] Geyer & Herr 2010.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from reflex_mjx import constants, contact, cost, delay, energy, joints, model, muscle
+from reflex_mjx import params as params_lib
+from reflex_mjx import reflex, steady
+from reflex_mjx.types import Array, static_field, struct
+
+
+@struct
+class SimConfig:
+    """Static simulation settings; every spec choice is a named option.
+
+    Attributes:
+      dt: time step [s] (default 0.5 ms).
+      stance_leg: leg that starts in stance, "r" or "l" [INFERRED F.3].
+      muscle_substeps: explicit-Euler substeps of the muscle ODE per step.
+      muscle, reflex, contact, fall, energy, steady, cost: option structs.
+      initial_height: "stance" (stance foot just touches, F.3) or "lowest" (the
+        lowest contact point of either foot touches).
+    """
+
+    dt: float = static_field(default=0.0005)
+    stance_leg: str = static_field(default="r")
+    muscle_substeps: int = static_field(default=1)
+    muscle: muscle.MuscleOptions = static_field(default=muscle.MuscleOptions())
+    reflex: reflex.ReflexOptions = static_field(default=reflex.ReflexOptions())
+    contact: contact.ContactOptions = static_field(default=contact.ContactOptions())
+    fall: joints.FallOptions = static_field(default=joints.FallOptions())
+    energy: energy.EnergyOptions = static_field(default=energy.EnergyOptions())
+    steady: steady.SteadyOptions = static_field(default=steady.SteadyOptions())
+    cost: cost.CostConfig = static_field(default=cost.CostConfig())
+    initial_height: str = static_field(default="stance")
+
+
+@struct
+class PhysParams:
+    """Physical parameters (traced leaves; may be perturbed or batched).
+
+    Attributes:
+      muscle: muscle constants (Table II).
+      contact: contact constants.
+      limits: soft joint-limit constants.
+      ground: ground plane.
+    """
+
+    muscle: muscle.MuscleParams
+    contact: contact.ContactParams
+    limits: joints.JointLimitParams
+    ground: contact.Ground
+
+
+def default_phys(dtype=jnp.float32, slope: float = 0.0, cross_slope: float = 0.0
+                 ) -> PhysParams:
+    """The paper's physical constants on a plane of the given slope [rad]."""
+    return PhysParams(
+        muscle=muscle.default_params(dtype),
+        contact=contact.default_params(dtype),
+        limits=joints.default_limit_params(dtype),
+        ground=contact.ground_from_slope(slope, cross_slope, dtype),
+    )
+
+
+@struct
+class Env:
+    """Everything static about a simulation (closed over by entry points).
+
+    Attributes:
+      mx: MJX model. spec: static ids. cfg: SimConfig. table: parameter table.
+      n_long, n_mid, n_short: delay-line lengths [steps].
+    """
+
+    mx: mjx.Model
+    spec: model.ModelSpec = static_field()
+    cfg: SimConfig = static_field()
+    table: params_lib.ParamTable = static_field()
+    n_long: int = static_field()
+    n_mid: int = static_field()
+    n_short: int = static_field()
+
+
+def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
+             table: params_lib.ParamTable | None = None) -> Env:
+    """Load the MJCF and build the static environment for ``cfg``."""
+    if not cfg.dt > 0:
+        raise ValueError(f"dt must be positive, got {cfg.dt}")
+    if cfg.stance_leg not in constants.SIDES:
+        raise ValueError(f"stance_leg must be 'l' or 'r', got {cfg.stance_leg!r}")
+    m = model.load_mj_model(mjcf, dt=cfg.dt)
+    ro = cfg.reflex
+    return Env(
+        mx=model.put_model(m),
+        spec=model.make_spec(m),
+        cfg=cfg,
+        table=table or params_lib.default_table(),
+        n_long=delay.n_steps(ro.delay_long, cfg.dt),
+        n_mid=delay.n_steps(ro.delay_mid, cfg.dt),
+        n_short=delay.n_steps(ro.delay_short, cfg.dt),
+    )
+
+
+@struct
+class SimState:
+    """State of one walker.
+
+    Attributes:
+      data: mjx.Data (qpos (15,), qvel (14,), ...).
+      muscle: activations and CE lengths (2, 9).
+      contact: friction state of the 8 virtual points.
+      reflex: controller memory.
+      buf_long, buf_mid, buf_short: delay lines (n, 2, k).
+      steady: heel-strike tracker.
+      i: step counter.
+      alive: 1.0 until the walker falls or diverges (the state is then frozen).
+      fall_time: time of the fall [s] (duration if it never fell).
+      energy: metabolic energy E_M so far [J].
+      com0: (3,) initial COM [m]; h0: initial trunk COM height [m].
+    """
+
+    data: mjx.Data
+    muscle: muscle.MuscleState
+    contact: contact.ContactState
+    reflex: reflex.ReflexState
+    buf_long: Array
+    buf_mid: Array
+    buf_short: Array
+    steady: steady.SteadyState
+    i: Array
+    alive: Array
+    fall_time: Array
+    energy: Array
+    com0: Array
+    h0: Array
+
+
+# ---------------------------------------------------------------------------
+# kinematics helpers
+# ---------------------------------------------------------------------------
+def _site_vel(d: mjx.Data, spec: model.ModelSpec, sites: np.ndarray, bodies: np.ndarray
+              ) -> tuple[Array, Array]:
+    """World positions and linear velocities of sites (MuJoCo FRAMELINVEL formula)."""
+    pos = d.site_xpos[sites]
+    cvel = d.cvel[bodies]
+    off = pos - d.subtree_com[spec.trunk_body]  # every body's root is the trunk
+    vel = cvel[..., 3:] - jnp.cross(off, cvel[..., :3])
+    return pos, vel
+
+
+def _com_pos_vel(d: mjx.Data, spec: model.ModelSpec) -> tuple[Array, Array]:
+    mass = jnp.asarray(spec.body_mass[1:], d.qpos.dtype)
+    xi = d.xipos[1:]
+    cvel = d.cvel[1:]
+    com = d.subtree_com[spec.trunk_body]
+    v = cvel[:, 3:] - jnp.cross(xi - com, cvel[:, :3])
+    return com, jnp.sum(mass[:, None] * v, axis=0) / spec.total_mass
+
+
+def _trunk_angles(d: mjx.Data, spec: model.ModelSpec):
+    """Trunk pitch (forward lean +), roll toward the left (+), their rates, and
+    the heading frame (forward f, left l) [rad, rad/s]."""
+    R = d.xmat[spec.trunk_body]
+    u = R[:, 2]  # trunk long axis (hips -> trunk COM)
+    fx, fy = R[0, 0], R[1, 0]
+    nf = jnp.sqrt(fx * fx + fy * fy + 1e-12)
+    f = jnp.stack([fx / nf, fy / nf, jnp.zeros_like(fx)])
+    left = jnp.stack([-f[1], f[0], jnp.zeros_like(fx)])
+    w = d.cvel[spec.trunk_body, :3]
+    pitch = jnp.arctan2(u @ f, u[2])
+    roll = jnp.arctan2(u @ left, u[2])
+    return pitch, w @ left, roll, -(w @ f), f, left
+
+
+def _leg_angles(d: mjx.Data):
+    q = d.qpos[constants.QPOS_HINGE0:].reshape(2, 4)
+    qd = d.qvel[constants.QVEL_HINGE0:].reshape(2, 4)
+    return joints.to_paper_angles(q), joints.to_paper_rates(qd)
+
+
+def _ids(env: Env):
+    sp = env.spec
+    c_sites = np.array(sp.center_sites)
+    v_sites = np.array(sp.virtual_sites)
+    feet = np.array(sp.foot_bodies)
+    c_body = np.broadcast_to(feet[:, None], c_sites.shape)
+    v_body = np.broadcast_to(feet[:, None, None], v_sites.shape)
+    return c_sites, c_body, v_sites, v_body
+
+
+# ---------------------------------------------------------------------------
+# sensors
+# ---------------------------------------------------------------------------
+def _sensors(env: Env, d: mjx.Data, mus_out: muscle.MtuOutput, cout: contact.ContactOutput,
+             phi: Array, phid: Array, foot_center: Array):
+    """Current (undelayed) sensor samples of the three delay lines."""
+    mi = constants.MUSCLE_INDEX
+    F = mus_out.force
+    lam = mus_out.l_ce_norm
+    pitch, dpitch, roll_l, droll_l, f, left = _trunk_angles(d, env.spec)
+    side = jnp.asarray(constants.SIDE_SIGN, d.qpos.dtype)
+    load, _ = contact.safe_norm(cout.foot_force)
+    stance = reflex.stance_flag(load, env.cfg.reflex)
+    com, vcom = _com_pos_vel(d, env.spec)
+    # lateral COM offset/velocity from the *other* foot, toward this leg's side
+    other_foot = foot_center[::-1]
+    d_com = ((com - other_foot) @ left) * side
+    v_com = (vcom @ left) * side
+    long_s = jnp.stack([F[:, mi["SOL"]], F[:, mi["GAS"]], lam[:, mi["TA"]]], -1)
+    mid_s = jnp.stack([F[:, mi["VAS"]], phi[:, constants.KNEE], phid[:, constants.KNEE],
+                       stance], -1)
+    ones = jnp.ones(2, d.qpos.dtype)
+    short_s = jnp.stack([
+        F[:, mi["HAM"]], F[:, mi["GLU"]], lam[:, mi["HFL"]], lam[:, mi["HAM"]], load,
+        pitch * ones, dpitch * ones, roll_l * side, droll_l * side,
+        phi[:, constants.HIP_ABD], phid[:, constants.HIP_ABD], d_com, v_com,
+    ], -1)
+    return long_s, mid_s, short_s, load, com, vcom, pitch
+
+
+# ---------------------------------------------------------------------------
+# initial state
+# ---------------------------------------------------------------------------
+def initial_qpos(env: Env, p: dict) -> tuple[Array, Array]:
+    """qpos (15,), qvel (14,) from the 9 initial conditions (spec F.3), trunk at z=0."""
+    dtype = jnp.result_type(float)
+    st = 1 if env.cfg.stance_leg == "r" else 0
+    legs = [None, None]
+    legs[st] = jnp.stack([p["q_abd_r"] if st == 1 else p["q_abd_l"], p["q_st_hip"],
+                          p["q_st_knee"], p["q_st_ankle"]])
+    sw = 1 - st
+    legs[sw] = jnp.stack([p["q_abd_l"] if sw == 0 else p["q_abd_r"], p["q_sw_hip"],
+                          p["q_sw_knee"], p["q_sw_ankle"]])
+    qpos = jnp.concatenate([jnp.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype),
+                            legs[0].astype(dtype), legs[1].astype(dtype)])
+    qvel = jnp.zeros(constants.NV, dtype).at[0].set(p["v_x0"])
+    return qpos, qvel
+
+
+def init_state(env: Env, pvec: Array, phys: PhysParams) -> SimState:
+    """Initial state: feet placed per spec F.3, muscles per spec A.5.
+
+    Args:
+      env: static environment. pvec: (48,) parameters. phys: physical params.
+    """
+    p = params_lib.as_dict(pvec, env.table)
+    mx, sp, cfg = env.mx, env.spec, env.cfg
+    qpos, qvel = initial_qpos(env, p)
+    d = mjx.make_data(mx, impl="jax")
+    dtype = d.qpos.dtype
+    qpos, qvel = qpos.astype(dtype), qvel.astype(dtype)
+    d = d.replace(qpos=qpos, qvel=qvel)
+    d = mjx.kinematics(mx, d)
+    c_sites, _, v_sites, _ = _ids(env)
+    h = contact.height(d.site_xpos[c_sites], phys.ground)  # (2, 2)
+    st = 1 if cfg.stance_leg == "r" else 0
+    h_min = jnp.min(h[st]) if cfg.initial_height == "stance" else jnp.min(h)
+    # shift the trunk along z so that the chosen point touches the plane
+    dz = -h_min / phys.ground.normal[2]
+    qpos = qpos.at[2].add(dz)
+    d = d.replace(qpos=qpos)
+    d = mjx.fwd_position(mx, d)
+    d = mjx.fwd_velocity(mx, d)
+
+    phi, phid = _leg_angles(d)
+    l_mtu, _ = muscle.mtu_length_and_arms(phi, phys.muscle)
+    mstate = muscle.MuscleState(
+        act=jnp.full((2, constants.N_MUSCLES_PER_LEG), muscle.ACT_MIN, dtype),
+        l_ce=muscle.equilibrium_l_ce(l_mtu, phys.muscle).astype(dtype),
+    )
+    mout = muscle.mtu_state_derivative(mstate.act, mstate.l_ce, l_mtu, phys.muscle, cfg.muscle)
+    pv = d.site_xpos[v_sites]
+    cstate = contact.init_state(pv)
+    zero_out = contact.ContactOutput(
+        force=jnp.zeros(pv.shape, dtype), normal=jnp.zeros(c_sites.shape, dtype),
+        foot_force=jnp.zeros((2, 3), dtype), foot_moment=jnp.zeros(2, dtype),
+        damping=jnp.zeros(c_sites.shape, dtype))
+    foot_center = jnp.mean(d.site_xpos[c_sites], axis=1)
+    long_s, mid_s, short_s, _, com, _, pitch = _sensors(
+        env, d, mout, zero_out, phi, phid, foot_center)
+    stance0 = jnp.zeros(2, dtype).at[st].set(1.0)
+    mid_s = mid_s.at[:, reflex.MID.index("stance")].set(stance0)
+    rstate = reflex.init_state(stance0, pitch)
+    z = jnp.zeros((), dtype)
+    return SimState(
+        data=d,
+        muscle=mstate,
+        contact=cstate,
+        reflex=rstate,
+        buf_long=delay.init(long_s, env.n_long),
+        buf_mid=delay.init(mid_s, env.n_mid),
+        buf_short=delay.init(short_s, env.n_short),
+        steady=steady.init(stance0, 1 + 2 * len(model.LEG_EDGES), cfg.steady, dtype),
+        i=jnp.zeros((), jnp.int32),
+        alive=jnp.ones((), dtype),
+        fall_time=z,
+        energy=z,
+        com0=com,
+        h0=d.xipos[sp.trunk_body, 2],
+    )
+
+
+# ---------------------------------------------------------------------------
+# one step
+# ---------------------------------------------------------------------------
+def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
+                    normal: Array, joint_damping: Array) -> mjx.Data:
+    """Semi-implicit Euler with the stiff damping terms taken implicitly.
+
+    Solves (M + dt D) qacc = qfrc_smooth, where D = diag(joint-stop damping)
+    + sum_k c_k (J_k^T n)(J_k^T n)^T over the lumped contacts (normal damping
+    c_k along the ground normal n, J_k the point Jacobian), then advances with
+    MuJoCo's Euler step (whose own damping solve is disabled in the MJCF).
+    With D = 0 this is exactly mjx.forward + mjx.euler (no constraints).
+    """
+    mx, sp = env.mx, env.spec
+    dt = env.cfg.dt
+    qfrc = (d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied
+            + mjx.xfrc_accumulate(mx, d))
+    # point Jacobians of the 4 lumped contact centres, projected on n: (2, 2, nv)
+    cdof = d.cdof  # (nv, 6) [rot, lin] at the subtree COM of the root
+    off = p_center - d.subtree_com[sp.trunk_body]
+    jacp = cdof[None, None, :, 3:] + jnp.cross(cdof[None, None, :, :3], off[:, :, None, :])
+    mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, None, :, None]
+    g = jnp.sum(jacp * mask * normal, axis=-1)
+    D = jnp.diag(joint_damping) + jnp.einsum("fc,fci,fcj->ij", c_contact, g, g)
+    A = mjx.full_m(mx, d) + dt * D
+    qacc = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(A), qfrc)
+    d = d.replace(qfrc_smooth=qfrc, qacc_smooth=qacc, qacc=qacc)
+    return mjx.euler(mx, d)
+
+
+@struct
+class StepOutput:
+    """Per-step signals available for recording.
+
+    Attributes:
+      grf: (2, 4) per foot (left, right) fx, fy, fz [N] and moment about the
+        ground normal [N m], force of the ground on the foot (world frame).
+      stim, act, force: (2, 9) stimulation, activation, MTU force [N].
+      power: () total metabolic power [W].
+    """
+
+    grf: Array
+    stim: Array
+    act: Array
+    force: Array
+    power: Array
+
+
+def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
+         ) -> tuple[SimState, StepOutput]:
+    """Advance one walker by one time step.
+
+    Args:
+      env: static environment. pvec: (48,) parameters. phys: physical params.
+      s: current state.
+
+    Returns:
+      (next state, signals of this step).
+    """
+    p = params_lib.as_dict(pvec, env.table)
+    mx, sp, cfg = env.mx, env.spec, env.cfg
+    dt = cfg.dt
+    d0 = s.data
+    dtype = d0.qpos.dtype
+
+    d = mjx.fwd_position(mx, d0)
+    d = mjx.fwd_velocity(mx, d)
+    phi, phid = _leg_angles(d)
+
+    # ---- ground contact (SG2013 Sec. II-B)
+    c_sites, c_body, v_sites, v_body = _ids(env)
+    pc, vc = _site_vel(d, sp, c_sites, c_body)
+    pv, vv = _site_vel(d, sp, v_sites, v_body)
+    cstate, cout = contact.forces(s.contact, pc, vc, pv, vv, phys.contact, phys.ground,
+                                  cfg.contact)
+    feet = np.array(sp.foot_bodies)
+    f_pts = cout.force.reshape(2, -1, 3)
+    p_pts = pv.reshape(2, -1, 3)
+    torque = jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts)
+    xfrc = jnp.zeros((sp.nbody, 6), dtype)
+    xfrc = xfrc.at[feet, :3].add(jnp.sum(f_pts, axis=1))
+    xfrc = xfrc.at[feet, 3:].add(jnp.sum(torque, axis=1))
+
+    # ---- muscles: geometry and force of the current state
+    mp = phys.muscle
+    l_mtu, arm = muscle.mtu_length_and_arms(phi, mp)
+    mout = muscle.mtu_state_derivative(s.muscle.act, s.muscle.l_ce, l_mtu, mp, cfg.muscle)
+
+    # ---- sensors through the delay lines (read slot i, then overwrite it)
+    foot_center = jnp.mean(pc, axis=1)
+    long_s, mid_s, short_s, load, com, _, _ = _sensors(
+        env, d, mout, cout, phi, phid, foot_center)
+    long_d = delay.read(s.buf_long, s.i)
+    mid_d = delay.read(s.buf_mid, s.i)
+    short_d = delay.read(s.buf_short, s.i)
+    buf_long = delay.push(s.buf_long, s.i, long_s)
+    buf_mid = delay.push(s.buf_mid, s.i, mid_s)
+    buf_short = delay.push(s.buf_short, s.i, short_s)
+
+    # ---- reflex controller
+    mi = constants.MUSCLE_INDEX
+    stim, rstate, _ = reflex.stimulation(
+        p, s.reflex, long_d, mid_d, short_d,
+        mp.f_max[mi["HAB"]], mp.r0[mi["HAB"], constants.HIP_ABD],
+        mp.f_max[mi["HAD"]], mp.r0[mi["HAD"], constants.HIP_ABD],
+        sp.total_mass * constants.GRAVITY, cfg.reflex)
+
+    # ---- muscle ODE (explicit Euler, optional substeps with l_mtu held)
+    mstate, _ = muscle.step(s.muscle, stim, l_mtu, mp, dt / cfg.muscle_substeps, cfg.muscle)
+    for _ in range(cfg.muscle_substeps - 1):
+        mstate, _ = muscle.step(mstate, stim, l_mtu, mp, dt / cfg.muscle_substeps, cfg.muscle)
+
+    # ---- metabolic power (Umberger 2003) of this step's muscle state
+    f_ce = s.muscle.act * mp.f_max * mout.f_l * mout.f_v
+    power = jnp.sum(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
+                                f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy))
+
+    # ---- joint torques: muscles + soft limits, one conversion to MuJoCo signs
+    tau_lim, lim_damping = joints.limit_torque(phi, phid, phys.limits)
+    tau_phi = muscle.paper_joint_torques(mout.force, arm) + tau_lim
+    qfrc = jnp.zeros(constants.NV, dtype).at[constants.QVEL_HINGE0:].set(
+        joints.paper_torque_to_generalized(tau_phi).reshape(-1))
+    damping = jnp.zeros(constants.NV, dtype).at[constants.QVEL_HINGE0:].set(
+        lim_damping.reshape(-1))
+
+    d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
+    d = _implicit_euler(env, d, pc, cout.damping, phys.ground.normal, damping)
+
+    # ---- gait bookkeeping and fall detection (on the state at the step start)
+    t = d0.time
+    contact_now = (load > cfg.steady.contact_threshold).astype(dtype)
+    top = d.site_xpos[sp.trunk_top_site]
+    legs = d.site_xpos[np.array(sp.edge_sites)]
+    sstate = steady.update(s.steady, contact_now, top, legs, com[:2], t, dt, cfg.steady)
+    seg_h = contact.height(legs[:, :2], phys.ground)  # hips and knees
+    trunk_h = contact.height(d.xipos[sp.trunk_body], phys.ground)
+    ok = (joints.joints_in_range(phi, cfg.fall)
+          & (trunk_h >= cfg.fall.min_height_frac * s.h0)
+          & jnp.all(seg_h > cfg.fall.segment_clearance)
+          & jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+          & jnp.isfinite(power))
+    alive = s.alive * ok.astype(dtype)
+
+    new = SimState(
+        data=d, muscle=mstate, contact=cstate, reflex=rstate, buf_long=buf_long,
+        buf_mid=buf_mid, buf_short=buf_short, steady=sstate, i=s.i + 1, alive=alive,
+        fall_time=s.fall_time + dt * alive, energy=s.energy + dt * power * alive,
+        com0=s.com0, h0=s.h0)
+    # a fallen or diverged walker is frozen: its state stops changing
+    keep = alive > 0.5
+    new = jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, s)
+    new = new.replace(alive=alive, i=s.i + 1)
+    grf = jnp.concatenate([cout.foot_force, cout.foot_moment[:, None]], axis=-1)
+    out = StepOutput(grf=grf, stim=stim, act=s.muscle.act, force=mout.force, power=power)
+    return new, out
+
+
+# ---------------------------------------------------------------------------
+# rollout and summaries
+# ---------------------------------------------------------------------------
+@struct
+class Record:
+    """Decimated trajectory (leading axis = record samples).
+
+    Attributes:
+      t: (n,) time [s]; qpos: (n, 15); qvel: (n, 14); com: (n, 3) [m];
+      grf: (n, 2, 4) per-foot fx, fy, fz [N], mz [N m] (world frame);
+      stim, act, force: (n, 2, 9); power: (n,) [W]; alive: (n,).
+    """
+
+    t: Array
+    qpos: Array
+    qvel: Array
+    com: Array
+    grf: Array
+    stim: Array
+    act: Array
+    force: Array
+    power: Array
+    alive: Array
+
+
+def _record(s: SimState, out: StepOutput, spec: model.ModelSpec) -> Record:
+    d = s.data
+    return Record(t=d.time, qpos=d.qpos, qvel=d.qvel, com=_com_of(d, spec), grf=out.grf,
+                  stim=out.stim, act=out.act, force=out.force, power=out.power,
+                  alive=s.alive)
+
+
+def _com_of(d: mjx.Data, spec: model.ModelSpec) -> Array:
+    mass = jnp.asarray(spec.body_mass, d.qpos.dtype)
+    return jnp.sum(mass[:, None] * d.xipos, axis=0) / spec.total_mass
+
+
+def summarize(env: Env, s: SimState, duration: float) -> dict:
+    """Scalar outcomes of a finished rollout, including the eq. (6) cost.
+
+    Returns a dict of arrays: fell, fall_time_s, t_walk, distance_m (2,),
+    speed_mps (2,), energy_J, cot, steady, n_steady_steps, n_strikes,
+    d_steady, v_avg (2,), cost, final_com (3,).
+    """
+    cfg = env.cfg
+    d = s.data
+    com = _com_of(mjx.kinematics(env.mx, d), env.spec)  # current qpos
+    fell = s.alive < 0.5
+    t_walk = s.fall_time
+    disp = (com - s.com0)[:2]
+    dist = jnp.sqrt(jnp.sum(disp**2) + 1e-12)
+    st = s.steady
+    steady_ok = (st.steady > 0.5) & ~fell
+    span = jnp.maximum(t_walk - st.t_steady_start, 1e-3)
+    v_avg = (com[:2] - st.com_steady_start) / span
+    d_rep = st.d_last if cfg.steady.report == "last" else st.d_min
+    j, terms = cost.total(fell, t_walk, steady_ok, d_rep, v_avg, s.energy, dist,
+                          env.spec.total_mass, cfg.cost)
+    return {
+        "fell": fell,
+        "fall_time_s": jnp.where(fell, t_walk, jnp.nan),
+        "t_walk": t_walk,
+        "distance_m": disp,
+        "speed_mps": disp / jnp.maximum(t_walk, 1e-3),
+        "energy_J": s.energy,
+        "cot": terms["cot"],
+        "steady": steady_ok,
+        "n_steady_steps": st.streak,
+        "n_strikes": st.n_strikes,
+        "d_steady": d_rep,
+        "v_avg": v_avg,
+        "cost": j,
+        "final_com": com,
+    }
+
+
+def n_steps_for(duration: float, dt: float) -> int:
+    """Number of steps of a duration [s] (validated)."""
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration}")
+    return max(1, int(round(duration / dt)))
+
+
+def rollout(env: Env, pvec: Array, phys: PhysParams, n_steps: int, record_every: int = 0,
+            unroll: int = 1) -> tuple[SimState, Record | None]:
+    """Simulate one walker for ``n_steps`` steps with ``lax.scan``.
+
+    Args:
+      env: static environment; pvec: (48,) parameters; phys: physical params.
+      n_steps: number of steps (static).
+      record_every: 0 = no trajectory; k > 0 = record every k-th step.
+      unroll: scan unroll factor.
+
+    Returns:
+      (final state, Record with n_steps // record_every samples or None).
+    """
+    s0 = init_state(env, pvec, phys)
+
+    def body(s, _):
+        return step(env, pvec, phys, s)
+
+    if record_every <= 0:
+        s, _ = jax.lax.scan(lambda c, x: (body(c, x)[0], None), s0, None, length=n_steps,
+                            unroll=unroll)
+        return s, None
+
+    n_rec, rest = divmod(n_steps, record_every)
+
+    def block(s, _):
+        def inner(c, x):
+            c2, out = body(c, x)
+            return c2, out
+        s, outs = jax.lax.scan(inner, s, None, length=record_every, unroll=unroll)
+        last = jax.tree.map(lambda a: a[-1], outs)
+        return s, _record(s, last, env.spec)
+
+    s, rec = jax.lax.scan(block, s0, None, length=n_rec)
+    if rest:
+        s, _ = jax.lax.scan(lambda c, x: (body(c, x)[0], None), s, None, length=rest)
+    return s, rec
+
+
+def evaluate(env: Env, pvec: Array, phys: PhysParams, n_steps: int, unroll: int = 1) -> dict:
+    """Rollout summary of one walker (no trajectory); vmap this over a population."""
+    s, _ = rollout(env, pvec, phys, n_steps, 0, unroll)
+    return summarize(env, s, n_steps * env.cfg.dt)
+
+
+def with_options(cfg: SimConfig, **overrides) -> SimConfig:
+    """``dataclasses.replace`` that also reaches into the option structs:
+    ``with_options(cfg, dt=1e-3, **{"reflex.glu_factor": 0.7})``."""
+    top, nested = {}, {}
+    for k, v in overrides.items():
+        if "." in k:
+            a, b = k.split(".", 1)
+            nested.setdefault(a, {})[b] = v
+        else:
+            top[k] = v
+    for a, kv in nested.items():
+        sub = getattr(cfg, a, None)
+        if sub is None or not dataclasses.is_dataclass(sub):
+            raise ValueError(f"unknown option group {a!r}")
+        for b in kv:
+            if b not in {f.name for f in dataclasses.fields(sub)}:
+                raise ValueError(f"unknown option {a}.{b}")
+        top[a] = dataclasses.replace(sub, **kv)
+    for k in top:
+        if k not in {f.name for f in dataclasses.fields(cfg)}:
+            raise ValueError(f"unknown option {k!r}")
+    return dataclasses.replace(cfg, **top)

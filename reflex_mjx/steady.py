@@ -1,0 +1,151 @@
+"""Heel-strike bookkeeping and the steady-gait test (SG2013 Sec. III-B, spec F.2).
+
+At every heel strike the positions of all segment edges (trunk top; per leg
+hip, knee, ankle, heel, ball) are recorded relative to the touch-down point.
+d_steady is the sum over edges of the norm of the change of these relative
+positions between subsequent heel strikes. A step is steady when
+d_steady <= 3 cm; walking is steady after 6 consecutive steady steps.
+
+Left and right strikes are mirror images: by default ("mirror") each snapshot
+is expressed in the striking leg's frame (lateral coordinate flipped for right
+strikes, ipsilateral edges first) and consecutive strikes are compared;
+"same_leg" compares each strike with the previous strike of the same leg.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from reflex_mjx.types import Array, static_field, struct
+
+
+@struct
+class SteadyOptions:
+    """Static choices of the steady-gait test.
+
+    Attributes:
+      threshold: d_steady of a steady step [m] (0.03, SG2013).
+      n_steps: consecutive steady steps that make steady walking (6, SG2013).
+      compare: "mirror" (default) or "same_leg" ([UNRESOLVED] F.2).
+      min_swing_time: a touchdown counts as a heel strike only after the foot
+        was airborne this long [s] (filters contact chatter) [INFERRED].
+      contact_threshold: foot load above which the foot touches [N].
+      d_missing: d_steady reported before two strikes were compared [m].
+      report: "last" or "min" d_steady for the non-steady cost branch.
+    """
+
+    threshold: float = static_field(default=0.03)
+    n_steps: int = static_field(default=6)
+    compare: str = static_field(default="mirror")
+    min_swing_time: float = static_field(default=0.1)
+    contact_threshold: float = static_field(default=0.0)
+    d_missing: float = static_field(default=10.0)
+    report: str = static_field(default="last")
+
+
+@struct
+class SteadyState:
+    """Tracker state.
+
+    Attributes:
+      contact: (2,) foot contact at the previous step
+      air_time: (2,) time since each foot left the ground [s]
+      snap: (2, n_edges, 3) last snapshot per slot (slot = leg for "same_leg";
+        slot 0 only for "mirror") [m]
+      has_snap: (2,) whether the slot holds a snapshot
+      n_strikes: number of heel strikes
+      streak: consecutive steady steps
+      d_last: last d_steady [m]
+      d_min: smallest d_steady so far [m]
+      steady: 1.0 once ``n_steps`` consecutive steady steps occurred
+      t_start: time of the strike that began the current streak [s]
+      com_start: (2,) horizontal COM position at that strike [m]
+      t_steady_start, com_steady_start: same, frozen for the streak that made
+        the gait steady
+    """
+
+    contact: Array
+    air_time: Array
+    snap: Array
+    has_snap: Array
+    n_strikes: Array
+    streak: Array
+    d_last: Array
+    d_min: Array
+    steady: Array
+    t_start: Array
+    com_start: Array
+    t_steady_start: Array
+    com_steady_start: Array
+
+
+def init(contact: Array, n_edges: int, opts: SteadyOptions, dtype=jnp.float32) -> SteadyState:
+    z = jnp.zeros((), dtype)
+    return SteadyState(
+        contact=contact.astype(dtype),
+        air_time=jnp.zeros(2, dtype),
+        snap=jnp.zeros((2, n_edges, 3), dtype),
+        has_snap=jnp.zeros(2, dtype),
+        n_strikes=jnp.zeros((), jnp.int32),
+        streak=jnp.zeros((), jnp.int32),
+        d_last=jnp.asarray(opts.d_missing, dtype),
+        d_min=jnp.asarray(opts.d_missing, dtype),
+        steady=z,
+        t_start=z,
+        com_start=jnp.zeros(2, dtype),
+        t_steady_start=z,
+        com_steady_start=jnp.zeros(2, dtype),
+    )
+
+
+def _snapshot(top: Array, legs: Array, leg: int) -> Array:
+    """Edges (trunk top, ipsilateral leg, contralateral leg) relative to the
+    striking heel, mirrored onto the left for right strikes: (11, 3) [m]."""
+    origin = legs[leg, 3]  # heel of the striking leg
+    order = (leg, 1 - leg)
+    pts = jnp.concatenate([top[None], legs[order[0]], legs[order[1]]], axis=0) - origin
+    if leg == 1:  # mirror right strikes onto the left
+        pts = pts * jnp.array([1.0, -1.0, 1.0], pts.dtype)
+    return pts
+
+
+def update(s: SteadyState, contact: Array, top: Array, legs: Array, com_xy: Array,
+           t: Array, dt: float, opts: SteadyOptions) -> SteadyState:
+    """Advance the tracker by one step.
+
+    Args:
+      s: tracker state.
+      contact: (2,) current foot contact (0/1).
+      top: (3,) trunk top position; legs: (2, 5, 3) leg edge positions [m].
+      com_xy: (2,) horizontal COM position [m]; t: time [s]; dt: step [s].
+    """
+    contact = contact.astype(s.air_time.dtype)
+    for leg in (0, 1):
+        strike = (contact[leg] > 0.5) & (s.contact[leg] < 0.5) & (
+            s.air_time[leg] >= opts.min_swing_time)
+        snap = _snapshot(top, legs, leg)
+        slot = 0 if opts.compare == "mirror" else leg
+        has = s.has_snap[slot] > 0.5
+        d = jnp.sum(jnp.sqrt(jnp.sum((snap - s.snap[slot]) ** 2, axis=-1) + 1e-12))
+        compared = strike & has
+        is_steady = compared & (d <= opts.threshold)
+        streak = jnp.where(strike, jnp.where(is_steady, s.streak + 1, 0), s.streak)
+        new_streak_start = strike & ~is_steady
+        t_start = jnp.where(new_streak_start, t, s.t_start)
+        com_start = jnp.where(new_streak_start, com_xy, s.com_start)
+        becomes_steady = (streak >= opts.n_steps) & (s.steady < 0.5)
+        s = s.replace(
+            snap=s.snap.at[slot].set(jnp.where(strike, snap, s.snap[slot])),
+            has_snap=s.has_snap.at[slot].set(jnp.where(strike, 1.0, s.has_snap[slot])),
+            n_strikes=s.n_strikes + strike.astype(jnp.int32),
+            streak=streak,
+            d_last=jnp.where(compared, d, s.d_last),
+            d_min=jnp.where(compared, jnp.minimum(d, s.d_min), s.d_min),
+            steady=jnp.where(becomes_steady, 1.0, s.steady),
+            t_start=t_start,
+            com_start=com_start,
+            t_steady_start=jnp.where(becomes_steady, t_start, s.t_steady_start),
+            com_steady_start=jnp.where(becomes_steady, com_start, s.com_steady_start),
+        )
+    air = jnp.where(contact > 0.5, 0.0, s.air_time + dt)
+    return s.replace(contact=contact, air_time=air)
