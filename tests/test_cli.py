@@ -1,0 +1,71 @@
+"""CLI: bad input gives one line and exit status 2; simulate writes its files."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from reflex_mjx import cli
+
+
+def _run(args, capsys):
+    code = cli.main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err
+
+
+@pytest.mark.parametrize(
+    "content,suffix,needle",
+    [
+        ('{"params": {"G_XXX": 1.0}}', ".json", "unknown parameter name 'G_XXX'"),
+        ('{"vector": [1, 2, 3]}', ".json", "expected (48,)"),
+        ('{"params": {"k_p": 1000.0}}', ".json", "k_p = 1000 outside"),
+        ('{"params": {"k_p": NaN}}', ".json", "k_p is nan"),
+        ("{not json", ".json", "malformed JSON"),
+        ("[k_p\nvalue = ", ".toml", "malformed TOML"),
+    ],
+)
+def test_bad_parameter_files(tmp_path, capsys, content, suffix, needle):
+    p = tmp_path / f"p{suffix}"
+    p.write_text(content)
+    code, err = _run(["simulate", "--params", str(p), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2
+    assert len(err) == 1 and needle in err[0], err
+    assert "Traceback" not in "\n".join(err)
+
+
+def test_missing_file(tmp_path, capsys):
+    code, err = _run(["simulate", "--params", str(tmp_path / "nope.toml")], capsys)
+    assert code == 2 and "not found" in err[0]
+
+
+@pytest.mark.parametrize("flag,value", [("--duration", "0"), ("--duration", "-1"),
+                                        ("--dt", "0"), ("--duration", "abc")])
+def test_non_positive_duration_or_dt(flag, value):
+    r = subprocess.run([sys.executable, "-m", "reflex_mjx.cli", "simulate", flag, value],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert flag.lstrip("-") in r.stderr
+
+
+def test_unknown_option(capsys):
+    code, err = _run(["simulate", "--set", "reflex.nope=1"], capsys)
+    assert code == 2 and "unknown option reflex.nope" in err[0]
+
+
+def test_simulate_writes_outputs(tmp_path, capsys):
+    out = tmp_path / "sim"
+    code = cli.main(["simulate", "--duration", "0.3", "--out", str(out)])
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    for k in ("duration_s", "fell", "fall_time_s", "distance_m", "speed_mps", "n_steps",
+              "dt", "wall_s", "steady", "cost"):
+        assert k in s, k
+    assert s["n_steps"] == 600 and s["dt"] == 0.0005
+    assert len(s["speed_mps"]) == 2
+    header = (out / "grf.csv").read_text().splitlines()[0]
+    assert header == ("t,left_fx,left_fy,left_fz,left_mz,right_fx,right_fy,right_fz,"
+                      "right_mz")
+    assert (out / "grf.png").stat().st_size > 10_000

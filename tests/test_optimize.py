@@ -1,0 +1,72 @@
+"""CMA-ES smoke test, resume == uninterrupted, NaN sanitizing."""
+
+import csv
+import pickle
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reflex_mjx import optimize, params
+
+
+def _cfg(**kw):
+    base = dict(popsize=4, generations=4, duration=0.05, checkpoint_every=1, sigma=0.05,
+                restart="none", seed=3)
+    base.update(kw)
+    return optimize.OptimizeConfig(**base)
+
+
+def _history(path):
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    return [r[:9] for r in rows[1:]]  # all but the timing column
+
+
+def test_smoke_and_resume_equals_uninterrupted(tmp_path):
+    start = params.default_table().nominal
+    full = optimize.Optimizer(_cfg(), start, tmp_path / "full", log=lambda *_: None)
+    ck_full = full.run()
+    assert ck_full["gen"] == 4
+    assert np.isfinite(ck_full["best_cost"])
+    assert (tmp_path / "full" / "best.toml").is_file()
+    best = params.load(tmp_path / "full" / "best.toml")
+    assert best.shape == (48,)
+
+    # interrupted after 2 generations (as if killed), then resumed to 4
+    part = optimize.Optimizer(_cfg(generations=2), start, tmp_path / "part",
+                              log=lambda *_: None)
+    part.run()
+    # a kill -9 after the checkpoint can leave extra history rows: simulate one
+    with open(tmp_path / "part" / "history.csv", "a") as f:
+        f.write("2,0,4,999,999,999,0,0,0.1,0.1\n")
+    resumed = optimize.Optimizer(_cfg(), start, tmp_path / "part", log=lambda *_: None)
+    # the same compiled function is reused inside one process; the result must match
+    resumed._gen_fns = full._gen_fns
+    ck_res = resumed.run(resume=True)
+    assert ck_res["gen"] == 4
+    assert ck_res["best_cost"] == ck_full["best_cost"]
+    np.testing.assert_array_equal(ck_res["best_z"], ck_full["best_z"])
+    assert _history(tmp_path / "part" / "history.csv") == _history(
+        tmp_path / "full" / "history.csv")
+    with open(tmp_path / "part" / "checkpoint.pkl", "rb") as f:
+        assert pickle.load(f)["gen"] == 4
+
+
+def test_sanitize_maps_nan_to_worst():
+    f = optimize.sanitize(jnp.array([1.0, jnp.nan, jnp.inf, -jnp.inf]), 200.0)
+    np.testing.assert_array_equal(np.asarray(f), [1.0, 200.0, 200.0, 200.0])
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="popsize"):
+        _cfg(popsize=2).validate()
+    with pytest.raises(ValueError, match="duration"):
+        _cfg(duration=-1.0).validate()
+    with pytest.raises(ValueError, match="restart"):
+        _cfg(restart="bipop").validate()
+
+
+def test_pad_to():
+    assert optimize.pad_to(5, 2) == 6
+    assert optimize.pad_to(4, 2) == 4

@@ -1,0 +1,140 @@
+"""Simulator-level tests: MJX vs MuJoCo C, rollout invariants, batching, recompiles."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from reflex_mjx import model, params, sim
+
+
+@pytest.fixture(scope="module")
+def env():
+    return sim.make_env()
+
+
+@pytest.fixture(scope="module")
+def phys():
+    return sim.default_phys()
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return jnp.asarray(params.default_table().nominal, jnp.float32)
+
+
+def test_split_step_matches_mujoco_c(env, phys, nominal):
+    """Our split step and mujoco.mj_step agree when fed the same applied forces.
+
+    The walker is lifted 0.3 m so no contact (and no implicit contact damping)
+    acts; the muscle and joint-limit torques and the foot forces are applied
+    identically to both engines for 40 steps.
+    """
+    s0 = sim.init_state(env, nominal, phys)
+    d = s0.data
+    s0 = s0.replace(data=d.replace(qpos=d.qpos.at[2].add(0.3),
+                                   qvel=d.qvel.at[6:].set(0.3)))
+    step = jax.jit(lambda s: sim.step(env, nominal, phys, s)[0])
+    m_c = model.load_mj_model(dt=env.cfg.dt)
+    d_c = mujoco.MjData(m_c)
+    d_c.qpos[:] = np.asarray(s0.data.qpos)
+    d_c.qvel[:] = np.asarray(s0.data.qvel)
+    s = s0
+    max_dq = max_dv = 0.0
+    for _ in range(40):
+        s_new = step(s)
+        # the forces the MJX step applied in this step
+        d_c.qfrc_applied[:] = np.asarray(s_new.data.qfrc_applied)
+        d_c.xfrc_applied[:] = np.asarray(s_new.data.xfrc_applied)
+        mujoco.mj_step(m_c, d_c)
+        max_dq = max(max_dq, np.max(np.abs(d_c.qpos - np.asarray(s_new.data.qpos))))
+        max_dv = max(max_dv, np.max(np.abs(d_c.qvel - np.asarray(s_new.data.qvel))))
+        # continue both from the C state so errors do not compound through feedback
+        s = s_new.replace(data=s_new.data.replace(qpos=jnp.asarray(d_c.qpos, jnp.float32),
+                                                  qvel=jnp.asarray(d_c.qvel, jnp.float32)))
+    assert max_dq < 1e-4, max_dq
+    assert max_dv < 1e-3, max_dv
+    assert float(np.abs(d_c.time - float(s.data.time))) < 1e-6
+
+
+def test_rollout_summary_is_finite_and_a_fall_is_a_fall(env, phys, nominal):
+    n = 3000  # 1.5 s: the nominal walker falls before that
+    out = jax.jit(lambda v: sim.evaluate(env, v, phys, n))(nominal)
+    out = jax.device_get(out)
+    for k in ("cost", "t_walk", "energy_J", "cot"):
+        assert np.all(np.isfinite(out[k])), k
+    assert bool(out["fell"])
+    assert 0.2 < float(out["t_walk"]) < 1.5
+    # eq. 6 fall branch: 2 c_L - t_walk
+    assert float(out["cost"]) == pytest.approx(200.0 - float(out["t_walk"]), abs=1e-4)
+    assert float(out["energy_J"]) > 0
+
+
+def test_diverged_walker_gets_finite_worst_cost(env, phys, nominal):
+    """A state that blows up is frozen at its last finite state and costs a fall."""
+    s0 = sim.init_state(env, nominal, phys)
+    d = s0.data
+    s_bad = s0.replace(data=d.replace(qvel=d.qvel.at[6].set(jnp.inf)))
+
+    def run(s):
+        s, _ = jax.lax.scan(lambda c, _: (sim.step(env, nominal, phys, c)[0], None), s, None,
+                            length=20)
+        return sim.summarize(env, s, 20 * env.cfg.dt)
+
+    out = jax.device_get(jax.jit(run)(s_bad))
+    assert bool(out["fell"])
+    assert np.isfinite(out["cost"]) and 199.0 <= float(out["cost"]) <= 200.0
+
+
+def test_vmap_equals_single_and_no_recompile(env, phys, nominal):
+    n = 400
+    tab = params.default_table()
+    rng = np.random.default_rng(0)
+    z = np.clip(params.to_unit(tab.nominal, tab) + 0.02 * rng.standard_normal((3, 48)), 0, 1)
+    pop = jnp.asarray(params.from_unit(z, tab), jnp.float32)
+    batched = jax.jit(jax.vmap(lambda v: sim.evaluate(env, v, phys, n)["final_com"]))
+    single = jax.jit(lambda v: sim.evaluate(env, v, phys, n)["final_com"])
+    b = np.asarray(batched(pop))
+    for i in range(3):
+        np.testing.assert_allclose(b[i], np.asarray(single(pop[i])), atol=2e-4)
+    # new parameter values never trigger a recompile
+    batched(pop + 0.0)
+    batched(pop[::-1])
+    assert batched._cache_size() == 1
+    assert single._cache_size() == 1
+
+
+def test_record_shapes(env, phys, nominal):
+    s, rec = jax.jit(lambda v: sim.rollout(env, v, phys, 105, record_every=10))(nominal)
+    assert rec.qpos.shape == (10, 15)
+    assert rec.grf.shape == (10, 2, 4)
+    assert rec.stim.shape == (10, 2, 9)
+    assert int(s.i) == 105
+    np.testing.assert_allclose(np.asarray(rec.t)[:2], [10 * env.cfg.dt, 20 * env.cfg.dt],
+                               rtol=1e-5)
+    stim = np.asarray(rec.stim)
+    assert stim.min() >= 0.01 - 1e-6 and stim.max() <= 1.0 + 1e-6
+
+
+def test_initial_state_places_stance_foot_on_ground(env, phys, nominal):
+    s = sim.init_state(env, nominal, phys)
+    sp = env.spec
+    z = np.asarray(s.data.site_xpos)[np.array(sp.center_sites)][:, :, 2]
+    stance = 1  # right leg starts in stance
+    assert abs(z[stance].min()) < 1e-5
+    assert z.min() > -1e-5  # no contact point below ground
+    act = np.asarray(s.muscle.act)
+    assert np.allclose(act, 0.01)
+
+
+def test_slope_contact_ground_normal(phys, nominal):
+    """On a 10 % incline the initial stance foot touches the inclined plane."""
+    env = sim.make_env()
+    ph = sim.default_phys(slope=0.1)
+    s = sim.init_state(env, nominal, ph)
+    from reflex_mjx import contact
+
+    pc = np.asarray(s.data.site_xpos)[np.array(env.spec.center_sites)]
+    h = np.asarray(contact.height(jnp.asarray(pc), ph.ground))
+    assert abs(h[1].min()) < 1e-5
