@@ -23,6 +23,9 @@ def main(argv=None):
     ap.add_argument("--popsize", type=int, default=32)
     ap.add_argument("--sigma", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fall-measure", default="progress", choices=("time", "progress"),
+                    help="fall-branch measure of the cost (progress = forward distance "
+                         "at the target speed; time = the paper's t_walk)")
     ap.add_argument("--max-wall-s", type=float, default=None,
                     help="stop all stages (checkpointed) after this much wall time")
     ap.add_argument("--cpu-devices", type=int, default=0,
@@ -43,6 +46,8 @@ def main(argv=None):
         cfg = optimize.OptimizeConfig(popsize=args.popsize, generations=int(gens),
                                       sigma=args.sigma, seed=args.seed + k,
                                       duration=float(dur),
+                                      sim_options=(("cost.fall_measure",
+                                                    args.fall_measure),),
                                       max_wall_s=None if args.max_wall_s is None else
                                       max(1.0, args.max_wall_s - (time.time() - t_start)))
         opt = optimize.Optimizer(cfg, start, run_dir)

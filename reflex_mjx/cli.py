@@ -119,6 +119,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_optimize(args) -> int:
+    _init_distributed(args)  # must precede anything that initializes XLA
     from reflex_mjx import api, optimize
 
     cfg_file = {}
@@ -146,6 +147,13 @@ def cmd_optimize(args) -> int:
         kw["groups"] = tuple(args.groups.split(","))
     if args.devices is not None:
         kw["n_devices"] = args.devices
+    if args.set:
+        kw["sim_options"] = tuple(_parse_sets(args.set).items())
+    if "sim_options" in kw:
+        kw["sim_options"] = tuple((k, tuple(v) if isinstance(v, list) else v)
+                                  for k, v in (kw["sim_options"].items()
+                                               if isinstance(kw["sim_options"], dict)
+                                               else kw["sim_options"]))
     if "v_target" in kw:
         kw["v_target"] = tuple(kw["v_target"])
     if "groups" in kw:
@@ -163,6 +171,7 @@ def cmd_optimize(args) -> int:
         cfg = optimize.OptimizeConfig(**{
             **old["optimize"], "v_target": tuple(old["optimize"]["v_target"]),
             "groups": tuple(old["optimize"]["groups"]),
+            "sim_options": tuple(tuple(x) for x in old["optimize"].get("sim_options", ())),
             **({"generations": args.generations} if args.generations else {}),
             **({"max_wall_s": args.max_wall_s} if args.max_wall_s else {})})
         start = api.load_params(None)
@@ -175,6 +184,22 @@ def cmd_optimize(args) -> int:
     print(f"best cost {ck['best_cost']:.4f} (generation {ck['best_gen']}) -> "
           f"{Path(run_dir) / 'best.toml'}")
     return 0
+
+
+def _init_distributed(args) -> None:
+    """jax.distributed.initialize from flags or JAX_COORDINATOR_ADDRESS /
+    JAX_NUM_PROCESSES / JAX_PROCESS_ID; no-op for a single process."""
+    addr = args.coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS")
+    n = args.num_processes or os.environ.get("JAX_NUM_PROCESSES")
+    pid = args.process_id if args.process_id is not None else os.environ.get("JAX_PROCESS_ID")
+    if not addr and not n:
+        return
+    if not (addr and n and pid is not None):
+        raise UserError("multi-host runs need --coordinator, --num-processes and "
+                        "--process-id (or the JAX_* environment variables)")
+    from reflex_mjx import distributed
+
+    distributed.initialize(addr, int(n), int(pid))
 
 
 def cmd_bench(args) -> int:
@@ -243,6 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-wall-s", dest="max_wall_s", type=_positive("max-wall-s"))
     p.add_argument("--chunk", type=_pos_int("chunk"))
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
+    p.add_argument("--set", action="append", metavar="OPTION=VALUE",
+                   help='model/cost option, e.g. cost.fall_measure=\"progress\"')
+    p.add_argument("--coordinator", help="multi-host: coordinator host:port")
+    p.add_argument("--num-processes", type=_pos_int("num-processes"),
+                   help="multi-host: number of processes")
+    p.add_argument("--process-id", type=int, help="multi-host: this process's index")
     p.add_argument("--cpu-devices", type=_pos_int("cpu-devices"),
                    help="split the CPU into N host devices (e.g. 2 on a 2-core machine)")
     p.set_defaults(fn=cmd_optimize)

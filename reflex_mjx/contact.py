@@ -186,7 +186,7 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
     damping = jnp.where(fac > 0.0, cp.k_z * depth_eff / cp.zdot_max, 0.0)
     in_contact = depth > 0.0
-    fn_pt = 0.5 * fn[..., None]  # (2, 2, 1) equal split to the 2 virtual points
+    fn_pt = jnp.broadcast_to(0.5 * fn[..., None], fn.shape + (2,))  # (2, 2, 2) per point
 
     # --- tangential kinematics of the virtual points
     vn = jnp.sum(v_virtual * n, axis=-1, keepdims=True)
@@ -207,7 +207,7 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     f_st_old = stick_force(state.anchor)
     f_st_mag, _ = safe_norm(f_st_old)
     was_stick = state.stick > 0.5
-    breaks = f_st_mag > cp.mu_st * fn_pt[..., 0]
+    breaks = f_st_mag > cp.mu_st * fn_pt
     catches = speed < cp.v_stick
     stick = jnp.where(was_stick, ~breaks, catches) & contact_pt
     new_anchor = jnp.where((stick & ~was_stick)[..., None], p_virtual, state.anchor)
@@ -219,14 +219,14 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
         slide_dir = v_t / jnp.sqrt(speed[..., None] ** 2 + opts.smooth_width**2)
     else:
         slide_dir = v_dir
-    f_slide = -cp.mu_sl * fn_pt * slide_dir
+    f_slide = -cp.mu_sl * fn_pt[..., None] * slide_dir
     f_t = jnp.where(stick[..., None], f_stick, f_slide)
     f_t = jnp.where(contact_pt[..., None], f_t, 0.0)
     f = f_t + fn_pt[..., None] * n  # (2, 2, 2, 3)
 
     # --- per-foot resultants: total force and free moment about the normal
     foot_force = jnp.sum(f, axis=(1, 2))
-    w = jnp.broadcast_to(fn_pt, speed.shape)  # normal load of each point
+    w = fn_pt  # normal load of each point
     w_sum = jnp.sum(w, axis=(1, 2))
     cop = jnp.sum(w[..., None] * p_virtual, axis=(1, 2)) / jnp.maximum(w_sum, 1e-9)[:, None]
     lever = p_virtual - cop[:, None, None, :]

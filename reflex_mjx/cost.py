@@ -23,6 +23,10 @@ class CostConfig:
       c1: speed-error weight [s/m] (10); c2: energy weight [1] (1);
       c_l: branch offset (100); v_target: (vx, vy) target speed [m/s].
       min_distance: lower bound of d in C_E [m] (avoids division by ~0).
+      fall_measure: "time" (SG2013: J = 2 c_L - t_walk) or "progress" (search
+        shaping: t_walk is replaced by the time needed to cover the forward
+        progress at the target speed, clipped to [0, t_walk], so that standing
+        still or walking backwards before a fall earns nothing).
     """
 
     c1: float = static_field(default=10.0)
@@ -30,6 +34,7 @@ class CostConfig:
     c_l: float = static_field(default=100.0)
     v_target: tuple = static_field(default=(1.3, 0.0))
     min_distance: float = static_field(default=0.1)
+    fall_measure: str = static_field(default="time")
 
 
 def cost_of_transport(energy: Array, mass: float, distance: Array,
@@ -39,8 +44,8 @@ def cost_of_transport(energy: Array, mass: float, distance: Array,
 
 
 def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Array,
-          energy: Array, distance: Array, mass: float, cfg: CostConfig = CostConfig()
-          ) -> tuple[Array, dict]:
+          energy: Array, distance: Array, mass: float, cfg: CostConfig = CostConfig(),
+          displacement: Array | None = None) -> tuple[Array, dict]:
     """Eq. (6) from rollout summaries.
 
     Args:
@@ -48,13 +53,26 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
       steady: bool, steady walking reached; d_steady: reported d_steady [m].
       v_avg: (2,) mean horizontal velocity over the steady steps [m/s].
       energy: E_M [J]; distance: horizontal COM distance [m]; mass: [kg].
+      displacement: (2,) horizontal COM displacement [m] (needed for
+        ``fall_measure="progress"``).
 
     Returns:
       (J, terms) with the branch values in ``terms``.
     """
     c_e = cost_of_transport(energy, mass, distance, cfg)
-    v_err = jnp.sqrt(jnp.sum((v_avg - jnp.asarray(cfg.v_target, v_avg.dtype)) ** 2))
-    j_fall = 2.0 * cfg.c_l - t_walk
+    dv2 = jnp.sum((v_avg - jnp.asarray(cfg.v_target, v_avg.dtype)) ** 2)
+    nz = dv2 != 0.0  # zero-safe sqrt (finite gradient at v_avg = v_target; NaN stays NaN)
+    v_err = jnp.where(nz, jnp.sqrt(jnp.where(nz, dv2, 1.0)), 0.0)
+    if cfg.fall_measure == "time":
+        walked = t_walk
+    elif cfg.fall_measure == "progress":
+        vt = jnp.asarray(cfg.v_target, v_avg.dtype)
+        speed_t = jnp.sqrt(jnp.sum(vt**2))
+        progress = jnp.sum(displacement * vt) / jnp.maximum(speed_t, 1e-6) ** 2
+        walked = jnp.clip(progress, 0.0, t_walk)
+    else:
+        raise ValueError(f"unknown fall_measure {cfg.fall_measure!r}")
+    j_fall = 2.0 * cfg.c_l - walked
     j_unsteady = cfg.c_l + d_steady
     j_steady = cfg.c1 * v_err + cfg.c2 * c_e
     j = jnp.where(fell, j_fall, jnp.where(steady, j_steady, j_unsteady))

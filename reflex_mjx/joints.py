@@ -103,7 +103,10 @@ def limit_torque(phi: Array, phi_dot: Array, lp: JointLimitParams) -> tuple[Arra
     under = jnp.minimum(phi - lp.lo, 0.0)
     tau_ext = -lp.k * over * jnp.maximum(0.0, 1.0 + phi_dot / lp.w_max)
     tau_flex = -lp.k * under * jnp.maximum(0.0, 1.0 - phi_dot / lp.w_max)
-    damping = lp.k * (over - under) / lp.w_max
+    # only where the velocity factor is positive does tau depend on phi_dot
+    on_ext = (1.0 + phi_dot / lp.w_max) > 0.0
+    on_flex = (1.0 - phi_dot / lp.w_max) > 0.0
+    damping = lp.k * (over * on_ext - under * on_flex) / lp.w_max
     return tau_ext + tau_flex, damping
 
 

@@ -133,8 +133,12 @@ def _chain_dofs(m: mujoco.MjModel, body: int) -> np.ndarray:
 
 
 def put_model(m: mujoco.MjModel) -> mjx.Model:
-    """MJX model on the default device (always the differentiable JAX impl)."""
-    return mjx.put_model(m, impl="jax")
+    """MJX model on this process's first local device (always the differentiable
+    JAX impl; in multi-process runs ``jax.devices()[0]`` may belong to another
+    process)."""
+    import jax
+
+    return mjx.put_model(m, device=jax.local_devices()[0], impl="jax")
 
 
 def constraint_rows(mx: mjx.Model) -> int:

@@ -65,6 +65,8 @@ class OptimizeConfig:
       dt: simulation step [s].
       max_wall_s: stop (with a checkpoint) once a run has used this much wall
         time [s]; None = no limit. Resume continues where it stopped.
+      sim_options: model/cost option overrides, as ``sim.with_options`` keys
+        (e.g. {"cost.fall_measure": "progress"}).
     """
 
     popsize: int = 32
@@ -81,6 +83,7 @@ class OptimizeConfig:
     chunk: int | None = None
     dt: float = 0.0005
     max_wall_s: float | None = None
+    sim_options: tuple = ()
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -167,7 +170,8 @@ class Optimizer:
         self.start = params_lib.validate(start, self.table)
         sim_cfg = sim_cfg or sim.SimConfig()
         sim_cfg = sim.with_options(sim_cfg, dt=cfg.dt,
-                                   **{"cost.v_target": tuple(cfg.v_target)})
+                                   **{"cost.v_target": tuple(cfg.v_target)},
+                                   **dict(cfg.sim_options))
         self.sim_cfg = sim_cfg
         self.env = sim.make_env(sim_cfg)
         self.phys = sim.default_phys()
@@ -211,16 +215,65 @@ class Optimizer:
             state, _ = es.tell(k_tell, pop, fit, state, es_params)
             return state, fit, pop, out
 
-        fn = (es, es_params, jax.jit(generation))
+        if jax.process_count() > 1:
+            generation = self._multihost_generation(es, es_params, evaluate)
+        else:
+            generation = jax.jit(generation)
+        fn = (es, es_params, generation)
         self._gen_fns[popsize] = fn
         return fn
+
+    def _multihost_generation(self, es, es_params, evaluate):
+        """Generation over several processes (jax.distributed): every process runs
+        the same ask/tell (same keys -> identical state everywhere) and evaluates
+        its contiguous slice of the population on its local devices; the
+        fitness slices are all-gathered before tell."""
+        from reflex_mjx import distributed
+
+        n_proc, pid = jax.process_count(), jax.process_index()
+
+        @jax.jit
+        def ask(key, state):
+            k_ask, k_tell = jax.random.split(key)
+            pop, state = es.ask(k_ask, state, es_params)
+            pop = jnp.clip(pop, 0.0, 1.0)
+            return pop, jax.vmap(self.to_full)(pop).astype(jnp.float32), state, k_tell
+
+        ev = jax.jit(evaluate)
+
+        @jax.jit
+        def tell(k_tell, pop, fit, state):
+            state, _ = es.tell(k_tell, pop, fit, state, es_params)
+            return state
+
+        def generation(key, state):
+            pop, full, state, k_tell = ask(key, state)
+            n = full.shape[0]
+            per = pad_to(n, n_proc) // n_proc
+            full_p = jnp.concatenate([full, jnp.repeat(full[-1:], per * n_proc - n, 0)])
+            local = ev(full_p[pid * per:(pid + 1) * per])
+            local = {k: np.asarray(v) for k, v in local.items()}
+            parts = distributed.allgather(f"gen{int(state.generation_counter)}", local)
+            out = {k: jnp.asarray(np.concatenate([p[k] for p in parts])[:n])
+                   for k in local}
+            fit = sanitize(out["cost"], self.worst)
+            return tell(k_tell, pop, fit, state), fit, pop, out
+
+        return generation
 
     # -- checkpoints
     @property
     def ckpt_path(self) -> Path:
         return self.run_dir / "checkpoint.pkl"
 
+    @property
+    def is_writer(self) -> bool:
+        """Only process 0 writes run files (multi-host runs)."""
+        return jax.process_index() == 0
+
     def _save_ckpt(self, ck: dict) -> None:
+        if not self.is_writer:
+            return
         tmp = self.ckpt_path.with_suffix(".tmp")
         with open(tmp, "wb") as f:
             pickle.dump(ck, f)
@@ -229,6 +282,8 @@ class Optimizer:
         os.replace(tmp, self.ckpt_path)
 
     def _write_best(self, z_best, cost_best, gen) -> None:
+        if not self.is_writer:
+            return
         vec = np.asarray(self.to_full(jnp.asarray(z_best)), np.float64)
         vec = np.clip(vec, self.table.lo, self.table.hi)
         header = (f"best of reflex-mjx optimize, generation {gen}, cost {cost_best:.4f}\n"
@@ -248,13 +303,13 @@ class Optimizer:
             with open(self.ckpt_path, "rb") as f:
                 ck = pickle.load(f)
             # drop history rows written after the checkpoint (killed mid-way)
-            if hist_path.is_file():
+            if hist_path.is_file() and self.is_writer:
                 rows = list(csv.reader(open(hist_path)))
                 keep = [rows[0]] + [r for r in rows[1:] if int(r[0]) < ck["gen"]]
                 with open(hist_path, "w", newline="") as f:
                     csv.writer(f).writerows(keep)
             self.log(f"resuming {self.run_dir} at generation {ck['gen']}")
-        else:
+        elif self.is_writer:
             (self.run_dir / "config.json").write_text(json.dumps(
                 {"optimize": dataclasses.asdict(self.cfg),
                  "start": dict(zip(self.table.names, map(float, self.start), strict=True))},
@@ -263,6 +318,7 @@ class Optimizer:
                 csv.writer(f).writerow(["gen", "restart", "popsize", "best_cost",
                                         "gen_best", "gen_mean", "n_walk", "n_steady",
                                         "sigma", "gen_s"])
+        if not resume:
             ck = None
 
         root = jax.random.key(cfg.seed)
@@ -312,8 +368,9 @@ class Optimizer:
             n_walk = int(np.sum(~np.asarray(out["fell"])))
             n_steady = int(np.sum(np.asarray(out["steady"])))
             sigma = float(state.std)
-            with open(hist_path, "a", newline="") as f:
-                csv.writer(f).writerow([g, ck["restart"], ck["popsize"], ck["best_cost"],
+            if self.is_writer:
+                with open(hist_path, "a", newline="") as f:
+                    csv.writer(f).writerow([g, ck["restart"], ck["popsize"], ck["best_cost"],
                                         float(fit[i_best]), float(np.mean(fit)), n_walk,
                                         n_steady, sigma, round(dt_gen, 3)])
             ck["gen"] = g + 1

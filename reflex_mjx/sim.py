@@ -539,7 +539,7 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
     v_avg = (com[:2] - st.com_steady_start) / span
     d_rep = st.d_last if cfg.steady.report == "last" else st.d_min
     j, terms = cost.total(fell, t_walk, steady_ok, d_rep, v_avg, s.energy, dist,
-                          env.spec.total_mass, cfg.cost)
+                          env.spec.total_mass, cfg.cost, displacement=disp)
     return {
         "fell": fell,
         "fall_time_s": jnp.where(fell, t_walk, jnp.nan),

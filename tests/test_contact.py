@@ -177,10 +177,6 @@ def test_stick_force_hand_value_and_break(contact_params):
             np.testing.assert_allclose(np.asarray(out.force[..., 0]), 0.0, atol=1e-5)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG contact.py:210: breaks = f_st_mag > mu_st * fn_pt[..., 0] broadcasts a "
-    "(2, 2) load against (2, 2, 2) points, so point (foot f, contact c, v) is "
-    "compared with the load of lumped contact (foot c, contact v)"))
 def test_stick_breaks_against_own_normal_load(contact_params):
     """Each virtual point's stiction limit is mu_st times *its own* normal load."""
     depth = np.array([[1e-3, 1e-4], [1e-2, 5e-3]])  # very different loads
@@ -194,10 +190,6 @@ def test_stick_breaks_against_own_normal_load(contact_params):
     np.testing.assert_array_equal(np.asarray(new.stick), expected)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG contact.py:222: f_slide = -mu_sl * fn_pt * slide_dir multiplies a (2, 2, 1) "
-    "load with (2, 2, 2, 3) directions; the right-aligned broadcast scales point "
-    "(f, c, v) by the load of lumped contact (foot c, contact v)"))
 def test_sliding_force_uses_own_normal_load(contact_params):
     depth = np.array([[1e-3, 1e-4], [1e-2, 5e-3]])
     pc, pv = _foot_points(depth=depth)

@@ -128,6 +128,22 @@ def test_limit_velocity_factor_and_damping_coefficient():
     assert float(t0[ANKLE]) > 0
 
 
+def test_damping_coefficient_is_zero_where_the_velocity_factor_clamps():
+    """The reported coefficient is -dtau/dphid everywhere (as contact.forces does
+    for the normal damping): zero while a joint leaves its stop faster than w_max."""
+    lp = joints.default_limit_params()
+    w = DEG
+    pen = 2 * DEG
+    phi = jnp.array([50 * DEG + pen, 2.0, 2.0, 70 * DEG - pen])
+    # over-extended hip roll moving back (phid < -w_max), over-flexed ankle
+    # moving back (phid > w_max): both factors clamp at 0
+    phid = jnp.array([-2 * w, 0.0, 0.0, 2 * w])
+    tau, damp = joints.limit_torque(phi, phid, lp)
+    np.testing.assert_array_equal(np.asarray(tau), 0.0)
+    dtau = jax.jacfwd(lambda v: joints.limit_torque(phi, v, lp)[0])(phid)
+    np.testing.assert_allclose(np.asarray(damp), -np.diag(np.asarray(dtau)), atol=1e-6)
+
+
 def test_joints_in_range():
     opts = joints.FallOptions()
     ok = jnp.array([0.0, math.pi, math.pi, math.pi / 2])

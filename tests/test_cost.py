@@ -1,0 +1,110 @@
+"""SG2013 eq. (6) cost (spec F.1); lower is better, NaN is worst."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reflex_mjx import cost
+
+F32 = jnp.float32
+
+
+def _total(fell=False, t_walk=20.0, steady=True, d_steady=0.02, v_avg=(1.3, 0.0),
+           energy=8000.0, distance=26.0, mass=80.0, cfg=cost.CostConfig()):
+    j, terms = cost.total(jnp.asarray(fell), F32(t_walk), jnp.asarray(steady), F32(d_steady),
+                          jnp.asarray(v_avg, F32), F32(energy), F32(distance), mass, cfg)
+    return float(j), {k: float(v) for k, v in terms.items()}
+
+
+@pytest.mark.parametrize("t_walk", [0.0, 3.5, 19.0])
+def test_fall_branch(t_walk):
+    j, _ = _total(fell=True, t_walk=t_walk, steady=True)  # falling overrides steady
+    assert j == pytest.approx(2 * 100.0 - t_walk, rel=1e-6)
+
+
+@pytest.mark.parametrize("d", [0.04, 0.5, 3.0])
+def test_non_steady_branch(d):
+    j, _ = _total(steady=False, d_steady=d)
+    assert j == pytest.approx(100.0 + d, rel=1e-6)
+
+
+def test_steady_branch():
+    v = (1.1, 0.15)
+    j, terms = _total(v_avg=v, energy=8000.0, distance=26.0)
+    c_e = 8000.0 / (80.0 * 26.0)
+    v_err = math.hypot(1.1 - 1.3, 0.15)
+    assert terms["cot"] == pytest.approx(c_e, rel=1e-5)
+    assert terms["v_err"] == pytest.approx(v_err, rel=1e-5)
+    assert j == pytest.approx(10.0 * v_err + c_e, rel=1e-5)
+
+
+def test_branches_are_ordered():
+    """Any steady walker beats any unsteady one, which beats any fall."""
+    steady, _ = _total(v_avg=(0.0, 0.0), energy=3e4, distance=5.0)  # a poor steady gait
+    unsteady, _ = _total(steady=False, d_steady=0.5)
+    fall, _ = _total(fell=True, t_walk=19.9)
+    assert steady < unsteady < fall
+
+
+@pytest.mark.parametrize("bad", ["energy", "d_steady", "v_avg", "t_walk"])
+def test_nan_is_worst(bad):
+    kw = {"energy": math.nan} if bad == "energy" else {}
+    if bad == "d_steady":
+        kw = {"steady": False, "d_steady": math.nan}
+    if bad == "v_avg":
+        kw = {"v_avg": (math.nan, 0.0)}
+    if bad == "t_walk":
+        kw = {"fell": True, "t_walk": math.nan}
+    j, _ = _total(**kw)
+    assert j == 200.0
+    j_inf, _ = _total(steady=False, d_steady=math.inf)
+    assert j_inf == 200.0
+
+
+def test_cost_of_transport_guard_and_config():
+    assert float(cost.cost_of_transport(F32(100.0), 80.0, F32(0.0))) == pytest.approx(
+        100.0 / (80.0 * 0.1))
+    cfg = cost.CostConfig(c1=2.0, c2=0.5, c_l=50.0, v_target=(1.0, 0.0))
+    j, _ = _total(v_avg=(1.5, 0.0), energy=1600.0, distance=10.0, cfg=cfg)
+    assert j == pytest.approx(2.0 * 0.5 + 0.5 * 2.0, rel=1e-5)
+    j, _ = _total(fell=True, t_walk=4.0, cfg=cfg)
+    assert j == pytest.approx(96.0)
+
+
+def test_vmap_over_a_population():
+    fell = jnp.array([True, False, False])
+    steady = jnp.array([False, False, True])
+    f = jax.vmap(lambda fl, st, d: cost.total(fl, F32(2.0), st, d, jnp.array([1.3, 0.0]),
+                                              F32(800.0), F32(10.0), 80.0)[0])
+    j = np.asarray(f(fell, steady, jnp.array([0.1, 0.2, jnp.nan])))
+    np.testing.assert_allclose(j, [198.0, 100.2, 1.0], rtol=1e-5)
+
+
+def test_gradient_is_finite_at_the_target_speed():
+    def j(v):
+        return cost.total(jnp.asarray(False), F32(5.0), jnp.asarray(True), F32(0.0), v,
+                          F32(800.0), F32(10.0), 80.0)[0]
+
+    g = np.asarray(jax.grad(j)(jnp.array([1.3, 0.0], F32)))
+    assert np.all(np.isfinite(g))
+
+
+def test_progress_fall_measure():
+    cfg = cost.CostConfig(fall_measure="progress")
+
+    def j(disp, t_walk=5.0):
+        return float(cost.total(jnp.asarray(True), F32(t_walk), jnp.asarray(False), F32(0.1),
+                                jnp.zeros(2, F32), F32(0.0), F32(1.0), 80.0, cfg,
+                                displacement=jnp.asarray(disp, F32))[0])
+
+    assert j((1.3, 0.5)) == pytest.approx(200.0 - 1.0, rel=1e-6)  # 1.3 m at 1.3 m/s
+    assert j((-2.0, 0.0)) == pytest.approx(200.0)  # walking backwards earns nothing
+    assert j((100.0, 0.0)) == pytest.approx(200.0 - 5.0)  # at most t_walk
+    with pytest.raises(ValueError, match="fall_measure"):
+        cost.total(jnp.asarray(True), F32(1.0), jnp.asarray(False), F32(0.1), jnp.zeros(2),
+                   F32(0.0), F32(1.0), 80.0, cost.CostConfig(fall_measure="bogus"))
