@@ -225,6 +225,45 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_sensitivity(args) -> int:
+    # float64 must be on before any model or array is built (--fd-check)
+    import jax
+
+    if args.fd_check:
+        jax.config.update("jax_enable_x64", True)
+    from reflex_mjx import api, sensitivity
+
+    if not args.strides <= 3:
+        print("reflex-mjx: note: horizons over 3 strides give chaotic, uninformative "
+              "gradients", file=sys.stderr)
+    if args.width < 0:
+        raise UserError(f"width must be >= 0, got {args.width}")
+    if args.warmup < 0:
+        raise UserError(f"warmup must be >= 0, got {args.warmup}")
+    cfg = _sim_cfg(args)
+    vec = api.load_params(args.params)
+    widths = tuple(float(w) for w in args.fd_widths.split(",")) if args.fd_widths else None
+    if widths is not None and any(not (w >= 0) for w in widths):
+        raise UserError(f"--fd-widths must be non-negative numbers, got {args.fd_widths!r}")
+    kw = {"fd_widths": widths} if widths else {}
+    s = sensitivity.run(vec, args.out, strides=args.strides, warmup=args.warmup,
+                        width=args.width, cfg=cfg, mode=args.mode, block=args.block,
+                        fd_check=args.fd_check, fd_horizon=args.fd_horizon,
+                        log=lambda m: print(m, file=sys.stderr), **kw)
+    out = Path(args.out)
+    y = s["outcomes"]
+    print(f"sensitivity over {s['horizon_s']:.2f} s: speed {y['speed']:.3f} m/s, "
+          f"CoT {y['cot']:.3f} J/(kg m), peak GRF {y['peak_grf']:.0f} N, lateral "
+          f"excursion {y['lat_excursion'] * 100:.1f} cm, cost {y['cost']:.3f} -> "
+          f"{out / 'sensitivity.csv'}")
+    if "fd_check" in s:
+        e = s["fd_check"]["window_exact"]["errors"]
+        worst = max(v["max_rel"] for v in e.values())
+        print(f"FD check (float64, switch-free window, width 0): max relative error "
+              f"{worst:.2e} -> {out / 'fd_check.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="reflex-mjx", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -289,6 +328,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time a MuJoCo C rollout of the same MJCF")
     p.add_argument("--unroll", type=_pos_int("unroll"), default=1)
     p.set_defaults(fn=cmd_bench)
+
+    p = sub.add_parser("sensitivity",
+                       help="Jacobian of gait outcomes w.r.t. control and physical params")
+    p.add_argument("--params", default=None, help="parameter file (.toml/.json)")
+    p.add_argument("--strides", type=_positive("strides"), default=1.0,
+                   help="horizon in strides (1-3; 1.1 s each unless measured)")
+    p.add_argument("--warmup", type=float, default=1.0,
+                   help="warm-up rollout before the horizon [s] (0: start at init)")
+    p.add_argument("--width", type=float, default=0.0,
+                   help="smoothing width of the hybrid switches (0 = exact law)")
+    p.add_argument("--fd-check", dest="fd_check", action="store_true",
+                   help="float64 finite-difference check -> DIR/fd_check.json")
+    p.add_argument("--fd-widths", dest="fd_widths", default=None,
+                   help="comma list of widths for the FD table (default 0,0.003,0.01)")
+    p.add_argument("--fd-horizon", dest="fd_horizon", type=_positive("fd-horizon"),
+                   default=None, help="horizon of the FD width table [s] (default: all)")
+    p.add_argument("--mode", choices=("rev", "fwd"), default="rev",
+                   help="reverse (5 VJPs, default) or forward (one JVP per parameter)")
+    p.add_argument("--block", type=int, default=None,
+                   help="checkpoint block [steps] (default ~sqrt(n); 0 = none)")
+    p.add_argument("--dt", type=_positive("dt"), default=0.0005, help="time step [s]")
+    p.add_argument("--set", action="append", metavar="OPTION=VALUE",
+                   help="model option, e.g. reflex.glu_factor=0.7")
+    p.add_argument("--out", default="results/sensitivity", help="output directory")
+    p.set_defaults(fn=cmd_sensitivity)
     return ap
 
 

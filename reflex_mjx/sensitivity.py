@@ -1,0 +1,712 @@
+"""Sensitivity of gait outcomes to control and physical parameters (issue 5).
+
+The outcomes of a short horizon (1-3 strides) that starts from a state reached
+by a warm-up rollout are differentiated with respect to a flat parameter vector
+
+    x = [pvec (48,) | body masses (7,) | F_max (9,) | l_opt (9,) | l_slack (9,) | k_z]
+
+(muscle constants are shared by both legs). Changing a body mass scales its
+inertia by the same factor and updates the subtree masses; the dynamics (mass
+matrix, gravity, COM) follow, while the controller's internal constants stay
+nominal (the body weight normalising the lateral leg load and the mass weights
+of the COM-velocity sensor live in the static ``ModelSpec``).
+
+Outcomes (smooth per-step accumulators over the horizon of n steps; COM from
+``data.subtree_com`` with the traced masses):
+
+* ``speed``: mean forward speed (x_COM(n) - x_COM(0)) / (n dt) [m/s]
+* ``cot``: cost of transport E_M / (m |d|) with E_M the metabolic energy of the
+  horizon, m the total mass, d the horizontal COM displacement [J/(kg m)]
+* ``peak_grf``: soft maximum tau log sum_k,foot exp(F_z/tau) of the vertical
+  GRF of either foot, tau = ``peak_temp`` [N]
+* ``lat_excursion``: soft max - soft min of the lateral COM position [m]
+* ``cost``: the steady branch of SG2013 eq. (6),
+  c_1 |v_avg - v_target| + c_2 C_E, over the horizon [1]
+
+The warm-up state is a constant of the derivative (the sensitivity of the
+horizon, not of the warm-up), so the initial-condition parameters have zero
+derivatives unless ``warmup_steps == 0``, where the horizon starts from
+``sim.init_state`` inside the differentiated function.
+
+Hybrid switches (stance/swing, stick/slide, rectifications) make the exact
+derivative of a long horizon uninformative; :func:`smooth_config` maps one
+dimensionless width to the smooth variants of ``reflex`` and ``contact``
+(width 0 is the exact hard law).
+
+Entry point for the CLI: :func:`run` (jits, writes the CSV, plot and the
+finite-difference check). Everything else is a pure function.
+
+References:
+  [SG2013] Song & Geyer 2013, eq. (6). [GH2010] Geyer & Herr 2010.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from reflex_mjx import constants, contact, sim
+from reflex_mjx import params as params_lib
+from reflex_mjx.types import Array, static_field, struct
+
+OUTCOMES = ("speed", "cot", "peak_grf", "lat_excursion", "cost")
+OUTCOME_UNITS = {"speed": "m/s", "cot": "J/(kg m)", "peak_grf": "N",
+                 "lat_excursion": "m", "cost": "1"}
+DEFAULT_STRIDE_S = 1.1  # stride time used when none can be measured [s]
+PHYS_FIELDS = ("f_max", "l_opt", "l_slack")
+STANCE_WIDTH_PER_UNIT = 1000.0  # [N] of stance-switch width per unit smoothing width
+STANCE_THRESHOLD_WIDTHS = 4.0  # smoothed stance threshold, in stance widths
+
+
+@struct
+class OutcomeOptions:
+    """Static choices of the smooth outcome accumulators.
+
+    Attributes:
+      peak_temp: temperature of the soft maximum of F_z [N].
+      lat_temp: temperature of the soft max/min of the lateral COM [m].
+      min_distance: lower bound of the distance in the CoT [m].
+    """
+
+    peak_temp: float = static_field(default=5.0)
+    lat_temp: float = static_field(default=5e-4)
+    min_distance: float = static_field(default=1e-3)
+
+
+# ---------------------------------------------------------------------------
+# parameter vector
+# ---------------------------------------------------------------------------
+def param_layout(env: sim.Env) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Names and groups of the entries of the flat parameter vector x.
+
+    Groups: the table groups (sagittal, lateral, initial) for pvec, then
+    ``mass``, ``F_max``, ``l_opt``, ``l_slack``, ``contact``.
+    """
+    names = list(env.table.names)
+    groups = [s.group for s in env.table.specs]
+    for b in constants.BODIES:
+        names.append(f"mass_{b}")
+        groups.append("mass")
+    for field, group in zip(PHYS_FIELDS, ("F_max", "l_opt", "l_slack"), strict=True):
+        for m in constants.MUSCLES:
+            names.append(f"{group}_{m}")
+            groups.append(group)
+    names.append("k_z")
+    groups.append("contact")
+    return tuple(names), tuple(groups)
+
+
+def pack(env: sim.Env, pvec: Array, phys: sim.PhysParams) -> Array:
+    """Flat (n,) parameter vector x from pvec, the model masses and ``phys``."""
+    dtype = jnp.result_type(float)
+    return jnp.concatenate([
+        jnp.asarray(pvec, dtype),
+        jnp.asarray(env.mx.body_mass[1:], dtype),
+        *(jnp.asarray(getattr(phys.muscle, f), dtype) for f in PHYS_FIELDS),
+        jnp.asarray(phys.contact.k_z, dtype)[None],
+    ])
+
+
+def _subtree_matrix(mx) -> np.ndarray:
+    """(nbody, nbody) S with S[b, c] = 1 if body c lies in the subtree of b."""
+    parent = np.asarray(mx.body_parentid)
+    nb = len(parent)
+    s = np.eye(nb)
+    for c in range(1, nb):
+        b = parent[c]
+        while True:
+            s[b, c] = 1.0
+            if b == 0:
+                break
+            b = parent[b]
+    return s
+
+
+def unpack(env: sim.Env, x: Array, phys: sim.PhysParams
+           ) -> tuple[sim.Env, Array, sim.PhysParams]:
+    """(env with updated masses/inertias, pvec, phys) from a flat vector x.
+
+    Args:
+      env: environment whose model holds the reference masses.
+      x: (n,) flat parameters (see :func:`param_layout`).
+      phys: physical parameters whose other fields are kept.
+    """
+    n_p = len(env.table)
+    nb = len(constants.BODIES)
+    nm = constants.N_MUSCLES_PER_LEG
+    pvec = x[:n_p]
+    mass = x[n_p:n_p + nb]
+    o = n_p + nb
+    fields = {f: x[o + k * nm:o + (k + 1) * nm] for k, f in enumerate(PHYS_FIELDS)}
+    k_z = x[o + len(PHYS_FIELDS) * nm]
+    mx = env.mx
+    m0 = jnp.asarray(mx.body_mass)
+    bm = jnp.concatenate([m0[:1].astype(x.dtype), mass])
+    ratio = jnp.where(m0 > 0, bm / jnp.where(m0 > 0, m0, 1.0), 1.0)
+    mx = mx.replace(
+        body_mass=bm,
+        body_inertia=jnp.asarray(mx.body_inertia) * ratio[:, None],
+        body_subtreemass=jnp.asarray(_subtree_matrix(mx), x.dtype) @ bm,
+    )
+    phys = phys.replace(muscle=phys.muscle.replace(**fields),
+                        contact=phys.contact.replace(k_z=k_z))
+    return env.replace(mx=mx), pvec, phys
+
+
+def param_scale(env: sim.Env, x0: np.ndarray) -> np.ndarray:
+    """Typical magnitude of each parameter: |x0|, or 1% of the bound range of a
+    control parameter whose value is (near) zero."""
+    x0 = np.asarray(x0, np.float64)
+    scale = np.abs(x0).copy()
+    n_p = len(env.table)
+    rng = env.table.hi - env.table.lo
+    scale[:n_p] = np.maximum(scale[:n_p], 1e-2 * rng)
+    return np.where(scale > 0, scale, 1.0)
+
+
+def smooth_config(cfg: sim.SimConfig, width: float) -> sim.SimConfig:
+    """Smooth variant of ``cfg`` for one dimensionless width (0 = exact law).
+
+    rect_width = w (softplus of the reflex rectifications), stance_width =
+    1000 w [N] with the stance threshold raised by 4 stance widths (so that an
+    unloaded leg reads ~0.02 stance, not 0.5), contact.smooth_width = w [m/s]
+    (sliding direction; depth softplus over w * 1e-2 m).
+    """
+    if not (math.isfinite(width) and width >= 0):
+        raise ValueError(f"width must be >= 0 and finite, got {width}")
+    if width == 0:
+        return cfg
+    w_n = STANCE_WIDTH_PER_UNIT * width
+    return sim.with_options(cfg, **{
+        "reflex.rect_width": float(width),
+        "reflex.stance_width": float(w_n),
+        "reflex.stance_threshold": float(cfg.reflex.stance_threshold
+                                         + STANCE_THRESHOLD_WIDTHS * w_n),
+        "contact.smooth_width": float(width),
+    })
+
+
+# ---------------------------------------------------------------------------
+# outcomes of a horizon
+# ---------------------------------------------------------------------------
+@struct
+class _Acc:
+    energy: Array
+    lse_fz: Array  # (2,)
+    lse_ymax: Array
+    lse_ymin: Array
+
+
+def _com(env: sim.Env, d) -> Array:
+    """Whole-body COM (3,) of the current qpos with the model's (traced) masses."""
+    from mujoco import mjx
+
+    d = mjx.kinematics(env.mx, d)
+    m = env.mx.body_mass
+    return jnp.sum(m[:, None] * d.xipos, axis=0) / jnp.sum(m)
+
+
+def _scan_steps(body, carry, n_steps: int, block: int):
+    """n_steps of ``body`` with lax.scan; block > 0 nests the scan in
+    jax.checkpoint'ed blocks of ``block`` steps (memory ~ n/block + block)."""
+    if block <= 0 or block >= n_steps:
+        return jax.lax.scan(body, carry, None, length=n_steps)[0]
+    n_blocks, rest = divmod(n_steps, block)
+
+    @jax.checkpoint
+    def run_block(c):
+        return jax.lax.scan(body, c, None, length=block)[0]
+
+    carry = jax.lax.scan(lambda c, _: (run_block(c), None), carry, None,
+                         length=n_blocks)[0]
+    if rest:
+        carry = jax.lax.scan(body, carry, None, length=rest)[0]
+    return carry
+
+
+def auto_block(n_steps: int) -> int:
+    """Checkpoint block of about sqrt(n_steps) steps."""
+    return max(1, int(round(math.sqrt(n_steps))))
+
+
+def horizon_outcomes(env: sim.Env, x: Array, phys: sim.PhysParams, s0: sim.SimState | None,
+                     n_steps: int, block: int = 0, opts: OutcomeOptions = OutcomeOptions()
+                     ) -> tuple[Array, dict]:
+    """Outcomes (5,) of an n-step horizon as a smooth function of x.
+
+    Args:
+      env: static environment (reference masses). x: (n,) flat parameters.
+      phys: physical parameters (other fields). s0: start state (a constant),
+        or None to start from ``sim.init_state`` with these parameters.
+      n_steps: horizon length (static). block: checkpoint block (0 = none).
+      opts: accumulator options.
+
+    Returns:
+      (y in OUTCOMES order, aux dict: alive, energy_J, distance_m, mass_kg).
+    """
+    env_t, pvec, phys_t = unpack(env, x, phys)
+    if s0 is None:
+        s0 = sim.init_state(env_t, pvec, phys_t)
+    dtype = x.dtype
+    trunk = env.spec.trunk_body
+    dt = env.cfg.dt
+    y_ref = jax.lax.stop_gradient(s0.data.subtree_com[trunk, 1])
+    com0 = _com(env_t, s0.data)
+    neg = jnp.asarray(-1e9, dtype)
+    acc0 = _Acc(energy=jnp.zeros((), dtype), lse_fz=jnp.full((2,), neg),
+                lse_ymax=neg, lse_ymin=neg)
+
+    def body(carry, _):
+        s, acc = carry
+        s2, out = sim.step(env_t, pvec, phys_t, s)
+        y = (s2.data.subtree_com[trunk, 1] - y_ref) / opts.lat_temp  # COM of step start
+        acc = _Acc(
+            energy=acc.energy + dt * out.power * s2.alive,
+            lse_fz=jnp.logaddexp(acc.lse_fz, out.grf[:, 2] / opts.peak_temp),
+            lse_ymax=jnp.logaddexp(acc.lse_ymax, y),
+            lse_ymin=jnp.logaddexp(acc.lse_ymin, -y),
+        )
+        return (s2, acc), None
+
+    s, acc = _scan_steps(body, (s0, acc0), n_steps, block)
+    com1 = _com(env_t, s.data)
+    t = n_steps * dt
+    disp = com1 - com0
+    mass = jnp.sum(env_t.mx.body_mass)
+    dist = jnp.sqrt(disp[0] ** 2 + disp[1] ** 2 + 1e-12)
+    speed = disp[0] / t
+    cot = acc.energy / (mass * jnp.maximum(dist, opts.min_distance))
+    peak = opts.peak_temp * jnp.logaddexp(acc.lse_fz[0], acc.lse_fz[1])
+    lat = opts.lat_temp * (acc.lse_ymax + acc.lse_ymin)
+    cc = env.cfg.cost
+    v_avg = disp[:2] / t
+    dv2 = jnp.sum((v_avg - jnp.asarray(cc.v_target, dtype)) ** 2)
+    cost = cc.c1 * jnp.sqrt(dv2 + 1e-12) + cc.c2 * cot
+    y = jnp.stack([speed, cot, peak, lat, cost])
+    aux = {"alive": s.alive, "energy_J": acc.energy, "distance_m": dist, "mass_kg": mass}
+    return y, aux
+
+
+def jacobian(env: sim.Env, x: Array, phys: sim.PhysParams, s0, n_steps: int,
+             mode: str = "rev", block: int = 0, opts: OutcomeOptions = OutcomeOptions()
+             ) -> tuple[Array, Array, dict]:
+    """Jacobian (5, n) of :func:`horizon_outcomes` w.r.t. x.
+
+    Args:
+      mode: "rev" (jax.jacrev: one forward pass + 5 vmapped VJPs; use
+        ``block`` to bound memory) or "fwd" (jax.jacfwd: n vmapped JVPs, no
+        residual memory).
+
+    Returns:
+      (J, y, aux).
+    """
+    def f(x):
+        y, aux = horizon_outcomes(env, x, phys, s0, n_steps, block, opts)
+        return y, (y, aux)
+
+    if mode == "rev":
+        jac, (y, aux) = jax.jacrev(f, has_aux=True)(x)
+    elif mode == "fwd":
+        jac, (y, aux) = jax.jacfwd(f, has_aux=True)(x)
+    else:
+        raise ValueError(f"unknown mode {mode!r} (use 'rev' or 'fwd')")
+    return jac, y, aux
+
+
+def fd_points(x0: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """(2n, n) points x0 + h_i e_i (first n rows) and x0 - h_i e_i."""
+    n = len(x0)
+    e = np.diag(h)
+    return np.concatenate([x0[None] + e, x0[None] - e]).reshape(2 * n, n)
+
+
+def fd_jacobian(y_pts: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Central differences (m, n) from outcomes (2n, m) at :func:`fd_points`."""
+    n = len(h)
+    return ((y_pts[:n] - y_pts[n:]) / (2.0 * h[:, None])).T
+
+
+def normalized(jac: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """d ln(y)/d ln(x) = (dy/dx) x / y, shape (m, n); NaN where y == 0."""
+    y = np.asarray(y, np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(y[:, None] != 0, jac * np.asarray(x)[None, :] / y[:, None], np.nan)
+
+
+def compare(ad: np.ndarray, fd: np.ndarray, scale: np.ndarray, y: np.ndarray,
+            names: tuple[str, ...], floor: float = 1e-3) -> dict:
+    """Relative error of autodiff vs finite differences per outcome.
+
+    Both are scaled to elasticities e = J scale / |y|; the error of parameter
+    i is |e_ad - e_fd| / max(|e_fd|, floor * max_j |e_fd,j|). Statistics are
+    over the parameters whose |e_fd| or |e_ad| exceeds that floor (the others
+    are < floor of the largest sensitivity in both).
+    """
+    out = {}
+    for j, name in enumerate(OUTCOMES):
+        s = scale / max(abs(float(y[j])), 1e-30)
+        ea, ef = ad[j] * s, fd[j] * s
+        ref = floor * max(float(np.max(np.abs(ef))), 1e-30)
+        rel = np.abs(ea - ef) / np.maximum(np.abs(ef), ref)
+        keep = (np.abs(ef) >= ref) | (np.abs(ea) >= ref)
+        if not np.all(np.isfinite(ea)):
+            keep |= ~np.isfinite(ea)
+            rel = np.where(np.isfinite(rel), rel, np.inf)
+        r = rel[keep]
+        worst = int(np.argmax(np.where(keep, rel, -1.0)))
+        out[name] = {
+            "max_rel": float(np.max(r)) if r.size else 0.0,
+            "median_rel": float(np.median(r)) if r.size else 0.0,
+            "n_params": int(r.size),
+            "worst_param": names[worst],
+        }
+    return out
+
+
+# ---------------------------------------------------------------------------
+# warm-up rollout with a per-step trace
+# ---------------------------------------------------------------------------
+def trace_steps(env: sim.Env, pvec: Array, phys: sim.PhysParams, s: sim.SimState,
+                n_steps: int) -> tuple[sim.SimState, dict]:
+    """``n_steps`` of ``sim.step`` (lax.scan) recording what the stride and
+    window searches need.
+
+    Returns:
+      (state, trace) with trace fz (n, 2) vertical GRF [N], mode (n, 14) the
+      hybrid mode signature (stick flags of the 8 points, delayed stance, DS
+      flags, foot loaded), alive (n,).
+    """
+    def body(s, _):
+        s2, out = sim.step(env, pvec, phys, s)
+        fz = out.grf[:, 2]
+        mode = jnp.concatenate([
+            s2.contact.stick.reshape(-1), s2.reflex.stance_prev, s2.reflex.ds,
+            (fz > 0).astype(fz.dtype)])
+        return s2, {"fz": fz, "mode": mode, "alive": s2.alive}
+
+    return jax.lax.scan(body, s, None, length=n_steps)
+
+
+def stride_time(fz: np.ndarray, dt: float, min_swing: float = 0.1,
+                threshold: float = 0.0) -> float | None:
+    """Median time between successive touch-downs of the same foot [s].
+
+    Args:
+      fz: (n, 2) vertical GRF per foot [N]; dt: step [s].
+      min_swing: a touch-down counts after this much airborne time [s].
+
+    Returns:
+      The stride time, or None when no foot touched down twice.
+    """
+    strides = []
+    for f in range(fz.shape[1]):
+        on = fz[:, f] > threshold
+        air, last, tds = 0.0, on[0], []
+        for k in range(len(on)):
+            if on[k] and not last and air >= min_swing:
+                tds.append(k * dt)
+            air = 0.0 if on[k] else air + dt
+            last = on[k]
+        strides += list(np.diff(tds))
+    return float(np.median(strides)) if strides else None
+
+
+def find_window(mode: np.ndarray, alive: np.ndarray, start: int, length: int,
+                stride: int) -> int | None:
+    """First index k >= start (k on a ``stride`` grid) such that the mode
+    signature is constant over steps [k, k + length] and the walker is alive."""
+    n = len(mode)
+    change = np.any(mode[1:] != mode[:-1], axis=1)  # change[k]: between k and k+1
+    for k in range(start, n - length, stride):
+        if not np.any(change[k:k + length]) and np.all(alive[k:k + length + 1] > 0.5):
+            return k
+    return None
+
+
+# ---------------------------------------------------------------------------
+# driver (entry point of the CLI; jits here)
+# ---------------------------------------------------------------------------
+class _Walker:
+    """Jitted pieces for one config: init, traced chunks, outcomes, Jacobian, FD."""
+
+    def __init__(self, cfg: sim.SimConfig, vec: np.ndarray, chunk: int):
+        self.env = sim.make_env(cfg)
+        dtype = jnp.result_type(float)
+        self.phys = sim.default_phys(dtype)
+        self.pvec = jnp.asarray(vec, dtype)
+        self.x0 = np.asarray(pack(self.env, self.pvec, self.phys), np.float64)
+        self.chunk = chunk
+        env, pv, ph = self.env, self.pvec, self.phys
+        self._init = jax.jit(lambda: sim.init_state(env, pv, ph))
+        self._chunk = jax.jit(lambda s: trace_steps(env, pv, ph, s, chunk))
+        self._cache = {}
+
+    def rollout(self, n_chunks: int, keep_states: bool = False):
+        """Trace n_chunks chunks from the initial state; returns (state, trace,
+        states at chunk boundaries or None)."""
+        s = self._init()
+        traces, states = [], [s] if keep_states else None
+        for _ in range(n_chunks):
+            s, tr = self._chunk(s)
+            traces.append(jax.device_get(tr))
+            if keep_states:
+                states.append(s)
+        trace = {k: np.concatenate([t[k] for t in traces]) for k in traces[0]} if traces \
+            else {"fz": np.zeros((0, 2)), "mode": np.zeros((0, 14)), "alive": np.zeros(0)}
+        return s, trace, states
+
+    def jac_fn(self, n_steps, mode, block, opts, from_init):
+        key = ("jac", n_steps, mode, block, opts, from_init)
+        if key not in self._cache:
+            env, ph = self.env, self.phys
+
+            def f(x, s0):
+                return jacobian(env, x, ph, None if from_init else s0, n_steps, mode,
+                                block, opts)
+            self._cache[key] = jax.jit(f)
+        return self._cache[key]
+
+    def batch_fn(self, n_steps, opts, from_init):
+        key = ("batch", n_steps, opts, from_init)
+        if key not in self._cache:
+            env, ph = self.env, self.phys
+
+            def f(xs, s0):
+                return jax.vmap(lambda x: horizon_outcomes(
+                    env, x, ph, None if from_init else s0, n_steps, 0, opts)[0])(xs)
+            self._cache[key] = jax.jit(f)
+        return self._cache[key]
+
+
+def _fd_check(w: _Walker, s0, n_steps: int, rel_step: float, mode: str, block: int,
+              opts: OutcomeOptions, from_init: bool) -> dict:
+    """AD vs central FD on one horizon."""
+    names, _ = param_layout(w.env)
+    scale = param_scale(w.env, w.x0)
+    h = rel_step * scale
+    t0 = time.time()
+    jac, y, aux = w.jac_fn(n_steps, mode, block, opts, from_init)(jnp.asarray(w.x0), s0)
+    jac, y = np.asarray(jac, np.float64), np.asarray(y, np.float64)
+    t_ad = time.time() - t0
+    t0 = time.time()
+    pts = jnp.asarray(fd_points(w.x0, h))
+    y_pts = np.asarray(w.batch_fn(n_steps, opts, from_init)(pts, s0), np.float64)
+    t_fd = time.time() - t0
+    fd = fd_jacobian(y_pts, h)
+    res = compare(jac, fd, scale, y, names)
+    return {"n_steps": n_steps, "duration_s": n_steps * w.env.cfg.dt,
+            "rel_step": rel_step, "alive_end": float(aux["alive"]),
+            "outcomes": dict(zip(OUTCOMES, map(float, y), strict=True)),
+            "errors": res, "wall_ad_s": t_ad, "wall_fd_s": t_fd}
+
+
+def write_csv(path, names, groups, x, y, jac) -> None:
+    """parameter, group, value, then d_<outcome> and dlog_<outcome> per outcome."""
+    norm = normalized(jac, x, y)
+    with open(path, "w", newline="") as f:
+        wr = csv.writer(f)
+        header = ["parameter", "group", "value"]
+        for o in OUTCOMES:
+            header += [f"d_{o}", f"dlog_{o}"]
+        wr.writerow(header)
+        for i, (n, g) in enumerate(zip(names, groups, strict=True)):
+            row = [n, g, f"{x[i]:.9g}"]
+            for j in range(len(OUTCOMES)):
+                row += [f"{jac[j, i]:.6g}", f"{norm[j, i]:.6g}"]
+            wr.writerow(row)
+
+
+def plot(path, names, x, y, jac, top: int = 10, title: str = "") -> None:
+    """Bar plot of the ``top`` largest |d ln y / d ln x| per outcome."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    norm = normalized(jac, x, y)
+    fig, axes = plt.subplots(1, len(OUTCOMES), figsize=(4.2 * len(OUTCOMES), 4.8))
+    for j, (o, ax) in enumerate(zip(OUTCOMES, axes, strict=True)):
+        v = np.nan_to_num(norm[j])
+        idx = np.argsort(-np.abs(v))[:top][::-1]
+        ax.barh(range(len(idx)), v[idx], color=["C3" if v[i] < 0 else "C0" for i in idx])
+        ax.set_yticks(range(len(idx)))
+        ax.set_yticklabels([names[i] for i in idx], fontsize=8)
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set_title(f"{o} = {y[j]:.4g} {OUTCOME_UNITS[o]}", fontsize=9)
+        ax.set_xlabel("d ln(outcome) / d ln(param)", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def top_params(names, jac, x, y, k: int = 3) -> dict:
+    """The k parameters with the largest |normalized| sensitivity per outcome."""
+    norm = np.nan_to_num(normalized(jac, x, y))
+    return {o: [(names[i], float(norm[j, i])) for i in np.argsort(-np.abs(norm[j]))[:k]]
+            for j, o in enumerate(OUTCOMES)}
+
+
+def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
+        width: float = 0.0, cfg: sim.SimConfig | None = None, mode: str = "rev",
+        block: int | None = None, fd_check: bool = False,
+        fd_widths: tuple[float, ...] = (0.0, 0.003, 0.01),
+        fd_window: float = 0.04, fd_horizon: float | None = None,
+        fd_rel_step: float = 1e-6, fd_rel_step_long: float = 1e-4,
+        opts: OutcomeOptions = OutcomeOptions(), log=print) -> dict:
+    """Sensitivity study: warm-up, stride time, Jacobian, CSV/PNG, FD check.
+
+    Args:
+      vec: (48,) validated control parameters.
+      out_dir: output directory (sensitivity.csv, sensitivity.png,
+        sensitivity.json, fd_check.json).
+      strides: horizon in strides (1-3 recommended).
+      warmup: warm-up duration before the horizon [s] (0: start at init).
+      width: smoothing width of :func:`smooth_config` (0 = exact law).
+      cfg: base simulation config.
+      mode: "rev" or "fwd" (see :func:`jacobian`).
+      block: checkpoint block in steps (None: ~sqrt(n); 0: no checkpointing).
+      fd_check: also compare against central finite differences; the caller
+        must have enabled float64 before building anything.
+      fd_widths: smoothing widths of the FD table on the horizon.
+      fd_window: length of the switch-free window checked at width 0 [s].
+      fd_horizon: horizon of the width table [s] (None: the full horizon).
+      fd_rel_step, fd_rel_step_long: FD steps relative to the parameter scale
+        for the window and the width table.
+      opts: outcome options. log: progress printer.
+
+    Returns:
+      dict summary (also written to sensitivity.json).
+    """
+    if not (math.isfinite(strides) and strides > 0):
+        raise ValueError(f"strides must be positive, got {strides}")
+    if not (math.isfinite(warmup) and warmup >= 0):
+        raise ValueError(f"warmup must be >= 0, got {warmup}")
+    if fd_check and not jax.config.jax_enable_x64:
+        raise ValueError("fd_check needs float64: enable jax_enable_x64 before building")
+    vec = params_lib.validate(vec)
+    base_cfg = cfg or sim.SimConfig()
+    cfg = smooth_config(base_cfg, width)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dt = cfg.dt
+    chunk = max(1, int(round(0.01 / dt)))  # 10 ms chunks
+    n_warm_chunks = int(round(warmup / (chunk * dt)))
+    w = _Walker(cfg, vec, chunk)
+    names, groups = param_layout(w.env)
+
+    # ---- warm-up (and stride time from it)
+    t0 = time.time()
+    s_w, tr_w, _ = w.rollout(n_warm_chunks)
+    t_stride = stride_time(tr_w["fz"], dt, cfg.steady.min_swing_time,
+                           cfg.steady.contact_threshold) if n_warm_chunks else None
+    stride_src = "measured in the warm-up" if t_stride else "default"
+    t_stride = t_stride or DEFAULT_STRIDE_S
+    n_h = max(1, int(round(strides * t_stride / dt)))
+    warm_alive = float(tr_w["alive"][-1]) if n_warm_chunks else 1.0
+    log(f"warm-up {n_warm_chunks * chunk * dt:.2f} s ({time.time() - t0:.1f} s wall), "
+        f"stride {t_stride:.3f} s ({stride_src}), horizon {n_h} steps")
+    if warm_alive < 0.5:
+        raise ValueError(f"the walker fell during the {warmup} s warm-up; "
+                         "shorten --warmup or use walking parameters")
+    from_init = n_warm_chunks == 0
+    blk = auto_block(n_h) if block is None else block
+
+    # ---- Jacobian on the horizon
+    t0 = time.time()
+    jac, y, aux = w.jac_fn(n_h, mode, blk, opts, from_init)(jnp.asarray(w.x0), s_w)
+    jac, y = np.asarray(jac, np.float64), np.asarray(y, np.float64)
+    wall_jac = time.time() - t0
+    log(f"Jacobian ({mode}, block {blk}) in {wall_jac:.1f} s (compile included); "
+        f"alive at the end: {float(aux['alive']):.0f}")
+    write_csv(out_dir / "sensitivity.csv", names, groups, w.x0, y, jac)
+    plot(out_dir / "sensitivity.png", names, w.x0, y, jac,
+         title=f"{strides:g} stride(s) = {n_h * dt:.2f} s after {warmup:g} s warm-up, "
+               f"width {width:g}")
+    summary = {
+        "outcomes": dict(zip(OUTCOMES, map(float, y), strict=True)),
+        "units": OUTCOME_UNITS,
+        "stride_s": t_stride, "stride_source": stride_src,
+        "horizon_steps": n_h, "horizon_s": n_h * dt, "warmup_s": n_warm_chunks * chunk * dt,
+        "width": width, "mode": mode, "block": blk, "dtype": str(jnp.result_type(float)),
+        "alive_end": float(aux["alive"]), "energy_J": float(aux["energy_J"]),
+        "distance_m": float(aux["distance_m"]), "wall_jacobian_s": wall_jac,
+        "all_finite": bool(np.all(np.isfinite(jac))),
+        "top3": top_params(names, jac, w.x0, y, 3),
+        "n_params": len(names),
+    }
+    if not summary["all_finite"]:
+        log("warning: non-finite derivatives in the Jacobian")
+    if summary["alive_end"] < 0.5:
+        log("warning: the walker fell inside the horizon (state frozen after the fall)")
+
+    if fd_check:
+        summary["fd_check"] = _run_fd(w, base_cfg, vec, chunk, n_warm_chunks, n_h,
+                                      from_init, mode, blk, opts, fd_widths, fd_window,
+                                      fd_horizon, fd_rel_step, fd_rel_step_long, log)
+        (out_dir / "fd_check.json").write_text(json.dumps(summary["fd_check"], indent=1))
+    (out_dir / "sensitivity.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def _run_fd(w0: _Walker, base_cfg, vec, chunk, n_warm_chunks, n_h, from_init, mode, blk,
+            opts, widths, window_s, horizon_s, rel_step, rel_step_long, log) -> dict:
+    dt = base_cfg.dt
+    res = {"definition": (
+        "relative error per parameter |e_ad - e_fd| / max(|e_fd|, 1e-3 max|e_fd|) "
+        "with e = dy/dx * scale(x) / |y| (elasticities; scale = |x|, or 1% of the "
+        "bound range for a zero control parameter); max/median over the parameters "
+        "whose |e| exceeds that floor"),
+        "float64": bool(jax.config.jax_enable_x64)}
+
+    # ---- (a) exact law on a switch-free window of the horizon
+    w_exact = w0 if w0.env.cfg == base_cfg else _Walker(base_cfg, vec, chunk)
+    n_win = max(1, int(round(window_s / dt)))
+    _, tr, states = w_exact.rollout(n_warm_chunks + int(math.ceil(n_h / chunk)),
+                                    keep_states=True)
+    k0 = find_window(tr["mode"], tr["alive"], n_warm_chunks * chunk, n_win, chunk)
+    note = "mode signature (stick flags, delayed stance, DS, foot loaded) constant"
+    if k0 is None:  # fall back to the warm-up and then to the horizon start
+        k0 = find_window(tr["mode"], tr["alive"], chunk, n_win, chunk)
+    if k0 is None:
+        k0, note = n_warm_chunks * chunk, "no switch-free window found; horizon start"
+    m = tr["mode"][k0]
+    log(f"FD window at t = {k0 * dt:.3f} s, {n_win} steps; {note}")
+    win = _fd_check(w_exact, states[k0 // chunk], n_win, rel_step, mode, 0, opts,
+                    from_init and k0 == 0)
+    win.update({"t_start_s": k0 * dt, "width": 0.0, "selection": note,
+                "stick_points": int(m[:8].sum()), "stance": m[8:10].tolist(),
+                "double_support": m[10:12].tolist(), "feet_loaded": m[12:14].tolist()})
+    res["window_exact"] = win
+    for o, e in win["errors"].items():
+        log(f"  window {o:14s} max {e['max_rel']:.2e}  median {e['median_rel']:.2e}")
+
+    # ---- (b) width table on the horizon
+    n_t = n_h if horizon_s is None else max(1, int(round(horizon_s / dt)))
+    table = []
+    for wd in widths:
+        cfg_w = smooth_config(base_cfg, wd)
+        ww = w0 if w0.env.cfg == cfg_w else _Walker(cfg_w, vec, chunk)
+        s_w, tr_w, _ = ww.rollout(n_warm_chunks)
+        if n_warm_chunks and tr_w["alive"][-1] < 0.5:
+            table.append({"width": wd, "error": "fell during the warm-up"})
+            continue
+        r = _fd_check(ww, s_w, n_t, rel_step_long, mode, blk, opts, from_init)
+        r["width"] = wd
+        table.append(r)
+        log(f"  width {wd:g}: " + ", ".join(
+            f"{o} {e['max_rel']:.1e}/{e['median_rel']:.1e}" for o, e in r["errors"].items())
+            + " (max/median)")
+    res["width_table"] = table
+    res["width_mapping"] = (
+        "reflex.rect_width = w, reflex.stance_width = 1000 w N (threshold +4000 w N), "
+        "contact.smooth_width = w m/s")
+    return res

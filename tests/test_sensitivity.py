@@ -1,0 +1,315 @@
+"""Gradients of the pure modules and of short rollouts (style guide B6, issue 5).
+
+* ``check_grads`` (order 1, fwd and rev) on muscle, contact, delay and reflex
+  functions at interior points (away from their switches).
+* A float64 finite-difference check of the outcome Jacobian on a switch-free
+  window (``JAX_ENABLE_X64=1 python -m pytest -m x64``).
+* Finite gradients through ~100 steps (default run) and one stride (slow).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from reflex_mjx import constants, contact, delay, muscle, params, reflex, sensitivity, sim
+
+MI = constants.MUSCLE_INDEX
+
+
+def _dtype():
+    return jnp.result_type(float)
+
+
+def _tol():
+    """check_grads tolerances for the active precision."""
+    return dict(atol=2e-2, rtol=2e-2, eps=1e-3) if _dtype() == jnp.float32 else \
+        dict(atol=1e-6, rtol=1e-6, eps=1e-6)
+
+
+# ---------------------------------------------------------------------------
+# muscle
+# ---------------------------------------------------------------------------
+def _interior_muscle_state(mp, rng):
+    """act, l_ce, l_mtu (2, 9) with lambda in (0.8, 0.95), SE strain 1.5-3 %, so
+    that no branch of f_l / f_PE / f_BE / f_SE / f_v^-1 / the v clip switches."""
+    lam = rng.uniform(0.8, 0.95, (2, 9))
+    act = rng.uniform(0.3, 0.7, (2, 9))
+    strain = rng.uniform(0.015, 0.03, (2, 9))
+    l_opt, l_slack = np.asarray(mp.l_opt), np.asarray(mp.l_slack)
+    l_ce = lam * l_opt
+    l_mtu = l_ce + l_slack * (1.0 + strain)
+    return act, l_ce, l_mtu
+
+
+def test_mtu_state_derivative_grads():
+    dt = _dtype()
+    mp = muscle.default_params(dt)
+    act, l_ce, l_mtu = _interior_muscle_state(mp, np.random.default_rng(0))
+
+    def f(act, l_ce, l_mtu, f_max, l_opt, l_slack):
+        m = mp.replace(f_max=f_max, l_opt=l_opt, l_slack=l_slack)
+        out = muscle.mtu_state_derivative(act, l_ce, l_mtu, m)
+        return out.force, out.v_ce
+
+    args = tuple(jnp.asarray(a, dt) for a in (act, l_ce, l_mtu)) + (
+        mp.f_max, mp.l_opt, mp.l_slack)
+    force, v_ce = f(*args)
+    v_norm = np.asarray(v_ce) / np.asarray(mp.v_max * mp.l_opt)
+    assert np.all((v_norm > -0.9) & (v_norm < 0.0)), "not an interior concentric state"
+    check_grads(f, args, order=1, modes=("fwd", "rev"), **_tol())
+
+
+def test_muscle_step_grads():
+    dt = _dtype()
+    mp = muscle.default_params(dt)
+    act, l_ce, l_mtu = _interior_muscle_state(mp, np.random.default_rng(1))
+    stim = jnp.asarray(np.random.default_rng(2).uniform(0.2, 0.8, (2, 9)), dt)
+
+    def f(act, l_ce, stim):
+        new, _ = muscle.step(muscle.MuscleState(act=act, l_ce=l_ce), stim,
+                             jnp.asarray(l_mtu, dt), mp, 5e-4)
+        return new.act, new.l_ce
+
+    check_grads(f, (jnp.asarray(act, dt), jnp.asarray(l_ce, dt), stim), order=1,
+                modes=("fwd", "rev"), **_tol())
+
+
+# ---------------------------------------------------------------------------
+# contact
+# ---------------------------------------------------------------------------
+def _sliding_contact(dt):
+    """Both feet 5 mm deep (heel and ball), sliding at 0.2-0.4 m/s, pressing in."""
+    rng = np.random.default_rng(3)
+    pc = np.zeros((2, 2, 3))
+    pc[:, 0, 0], pc[:, 1, 0] = -0.04, 0.16
+    pc[0, :, 1], pc[1, :, 1] = 0.1, -0.1
+    pc[..., 2] = -0.005 + rng.uniform(-1e-3, 1e-3, (2, 2))
+    pv = np.repeat(pc[:, :, None, :], 2, axis=2)
+    pv[..., 0, 1] -= 0.03
+    pv[..., 1, 1] += 0.03
+    vc = np.zeros((2, 2, 3))
+    vc[..., 0] = rng.uniform(0.2, 0.4, (2, 2))
+    vc[..., 1] = rng.uniform(-0.1, 0.1, (2, 2))
+    vc[..., 2] = -0.01  # pressing in: relaxation factor 1.33 > 0
+    vv = np.repeat(vc[:, :, None, :], 2, axis=2) + rng.uniform(-0.02, 0.02, (2, 2, 2, 3))
+    return tuple(jnp.asarray(a, dt) for a in (pc, vc, pv, vv))
+
+
+@pytest.mark.parametrize("smooth_width", [0.0, 0.05])
+def test_contact_forces_grads_sliding(smooth_width):
+    dt = _dtype()
+    cp = contact.default_params(dt)
+    ground = contact.ground_from_slope(0.05, 0.0, dt)
+    opts = contact.ContactOptions(smooth_width=smooth_width)
+    pc, vc, pv, vv = _sliding_contact(dt)
+    state = contact.init_state(pv)  # all sliding
+
+    def f(pc, vc, pv, vv, k_z, mu_sl):
+        c = cp.replace(k_z=k_z, mu_sl=mu_sl)
+        new, out = contact.forces(state, pc, vc, pv, vv, c, ground, opts)
+        return out.force, out.foot_moment, out.damping
+
+    new, out = contact.forces(state, pc, vc, pv, vv, cp, ground, opts)
+    assert np.all(np.asarray(new.stick) == 0) and np.all(np.asarray(out.normal) > 0)
+    # k_z and mu_sl enter in N; scale them so the FD step is relative
+    g = lambda pc, vc, pv, vv, a, b: f(pc, vc, pv, vv, cp.k_z * a, cp.mu_sl * b)  # noqa: E731
+    one = jnp.ones((), dt)
+    check_grads(g, (pc, vc, pv, vv, one, one), order=1, modes=("fwd", "rev"), **_tol())
+
+
+def test_contact_forces_grads_sticking():
+    """A stuck point (anchor 1 mm away, slow) below the stiction limit."""
+    dt = _dtype()
+    cp = contact.default_params(dt)
+    ground = contact.ground_from_slope(0.0, 0.0, dt)
+    pc, vc, pv, vv = _sliding_contact(dt)
+    vv = vv * 0.02  # < v_stick
+    anchor = pv - jnp.asarray([1e-3, 5e-4, 0.0], dt)
+    state = contact.ContactState(stick=jnp.ones(pv.shape[:-1], dt), anchor=anchor)
+
+    def f(pv, vv):
+        new, out = contact.forces(state, pc, vc, pv, vv, cp, ground)
+        return out.force
+
+    new, _ = contact.forces(state, pc, vc, pv, vv, cp, ground)
+    assert np.all(np.asarray(new.stick) == 1)
+    check_grads(f, (pv, vv), order=1, modes=("fwd", "rev"), **_tol())
+
+
+# ---------------------------------------------------------------------------
+# delay
+# ---------------------------------------------------------------------------
+def test_delay_read_push_grads():
+    dt = _dtype()
+    rng = np.random.default_rng(4)
+    buf = jnp.asarray(rng.standard_normal((7, 2, 3)), dt)
+    sample = jnp.asarray(rng.standard_normal((2, 3)), dt)
+    i = jnp.asarray(10, jnp.int32)
+
+    def f(buf, sample):
+        b2 = delay.push(buf, i, sample)
+        return delay.read(buf, i), delay.read(b2, i), b2
+
+    check_grads(f, (buf, sample), order=1, modes=("fwd", "rev"), **_tol())
+    # the exact n-step delay carries the gradient: d read(i + n) / d sample = 1
+    g = jax.grad(lambda s: jnp.sum(delay.read(delay.push(buf, i, s), i + 7)))(sample)
+    np.testing.assert_allclose(np.asarray(g), 1.0)
+
+
+# ---------------------------------------------------------------------------
+# reflex controller
+# ---------------------------------------------------------------------------
+def _stance_signals(dt):
+    """Leg 0 in stance (loaded, leaning forward), leg 1 in swing; values keep
+    every rectification, the knee switch and the [0.01, 1] clip off their kinks."""
+    long_d = np.array([[1200.0, 700.0, 0.80], [100.0, 80.0, 0.85]])  # F_SOL, F_GAS, l_TA
+    mid_c = np.array([[2500.0, 2.6, 0.5], [300.0, 2.2, -3.0]])  # F_VAS, phi_k, dphi_k
+    short_d = np.zeros((2, 13))
+    s = {n: i for i, n in enumerate(reflex.SHORT)}
+    short_d[:, s["F_HAM"]] = [300.0, 250.0]
+    short_d[:, s["F_GLU"]] = [200.0, 150.0]
+    short_d[:, s["l_HFL"]] = [0.9, 0.85]
+    short_d[:, s["l_HAM"]] = [0.95, 1.0]
+    short_d[:, s["F_leg"]] = [600.0, 0.0]
+    short_d[:, s["pitch"]] = 0.2
+    short_d[:, s["dpitch"]] = 0.3
+    short_d[:, s["roll"]] = [0.03, -0.03]
+    short_d[:, s["droll"]] = [0.1, -0.1]
+    short_d[:, s["phi_hr"]] = [0.02, -0.05]
+    short_d[:, s["dphi_hr"]] = [0.1, 0.2]
+    short_d[:, s["d_com"]] = [0.08, 0.05]
+    short_d[:, s["v_com"]] = [0.1, -0.1]
+    return tuple(jnp.asarray(a, dt) for a in (long_d, mid_c, short_d))
+
+
+@pytest.mark.parametrize("rect_width", [0.0, 0.01])
+def test_stimulation_grads_stance(rect_width):
+    dt = _dtype()
+    table = params.default_table()
+    p = {k: jnp.asarray(v, dt) for k, v in params.as_dict(table.nominal, table).items()}
+    opts = reflex.ReflexOptions(rect_width=rect_width)
+    stance = jnp.asarray([[1.0], [0.0]], dt)
+    state = reflex.init_state(stance[:, 0], jnp.asarray(0.2, dt))
+    long_d, mid_c, short_d = _stance_signals(dt)
+
+    def f(p, long_d, mid_c, short_d):
+        mid_d = jnp.concatenate([mid_c, stance], axis=-1)
+        stim, new, tau = reflex.stimulation(
+            p, state, long_d, mid_d, short_d, jnp.asarray(3000.0, dt),
+            jnp.asarray(0.06, dt), jnp.asarray(4500.0, dt), jnp.asarray(0.03, dt),
+            80.0 * 9.81, opts)
+        return stim, tau
+
+    stim, tau = (np.asarray(a) for a in f(p, long_d, mid_c, short_d))
+    free = np.ones((2, 9), bool)
+    free[1, [MI["SOL"], MI["GAS"]]] = False  # swing SOL/GAS are the constant 0.01
+    assert np.all((stim[free] > 0.012) & (stim[free] < 0.99)), stim
+    assert np.all(np.abs(tau) > 1.0)
+    # scale parameters and sensors to O(1) so one FD step fits all of them
+    p_scale = {k: jnp.maximum(jnp.abs(v), 0.01) for k, v in p.items()}
+    s_long, s_mid, s_short = (jnp.maximum(jnp.abs(a), 0.01) for a in (long_d, mid_c, short_d))
+
+    def g(pu, lu, mu, su):
+        pp = {k: pu[k] * p_scale[k] for k in p}
+        return f(pp, lu * s_long, mu * s_mid, su * s_short)
+
+    args = ({k: p[k] / p_scale[k] for k in p}, long_d / s_long, mid_c / s_mid,
+            short_d / s_short)
+    check_grads(g, args, order=1, modes=("fwd", "rev"), **_tol())
+
+
+# ---------------------------------------------------------------------------
+# parameter vector plumbing
+# ---------------------------------------------------------------------------
+def test_pack_unpack_roundtrip_and_mass_scaling():
+    env = sim.make_env()
+    phys = sim.default_phys(_dtype())
+    pv = jnp.asarray(params.default_table().nominal, _dtype())
+    x = sensitivity.pack(env, pv, phys)
+    names, groups = sensitivity.param_layout(env)
+    assert x.shape == (len(names),) == (48 + 7 + 27 + 1,)
+    x2 = x.at[names.index("mass_thigh_l")].multiply(2.0)
+    env2, pv2, phys2 = sensitivity.unpack(env, x2, phys)
+    np.testing.assert_allclose(np.asarray(pv2), np.asarray(pv))
+    ib = 1 + constants.BODIES.index("thigh_l")
+    np.testing.assert_allclose(np.asarray(env2.mx.body_inertia[ib]),
+                               2.0 * np.asarray(env.mx.body_inertia[ib]), rtol=1e-6)
+    np.testing.assert_allclose(float(env2.mx.body_subtreemass[1]),
+                               float(np.sum(env2.mx.body_mass)), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(sensitivity.pack(env2, pv2, phys2)),
+                               np.asarray(x2), rtol=1e-7)
+
+
+def test_stride_time_and_window_search():
+    dt = 1e-3
+    t = np.arange(4000) * dt
+    fz = np.stack([(np.sin(2 * math.pi * t / 1.2) > 0), (np.sin(2 * math.pi * t / 1.2 + math.pi)
+                                                          > 0)], -1) * 500.0
+    assert abs(sensitivity.stride_time(fz, dt) - 1.2) < 2 * dt
+    assert sensitivity.stride_time(fz[:500], dt) is None
+    mode = np.zeros((100, 3))
+    mode[30:, 0] = 1.0
+    alive = np.ones(100)
+    assert sensitivity.find_window(mode, alive, 0, 20, 10) == 30
+    assert sensitivity.find_window(mode, alive, 0, 90, 10) is None
+
+
+# ---------------------------------------------------------------------------
+# rollouts
+# ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def walker():
+    env = sim.make_env()
+    phys = sim.default_phys(_dtype())
+    pv = jnp.asarray(params.default_table().nominal, _dtype())
+    return env, phys, pv, sensitivity.pack(env, pv, phys)
+
+
+def test_gradient_finite_100_steps(walker):
+    """d(speed + CoT)/dx through 100 steps from the initial state is finite
+    and non-zero for the controller and physical groups."""
+    env, phys, _, x0 = walker
+
+    def loss(x):
+        y, _ = sensitivity.horizon_outcomes(env, x, phys, None, 100)
+        return y[0] + y[1]
+
+    g = np.asarray(jax.jit(jax.grad(loss))(x0))
+    assert np.all(np.isfinite(g))
+    names, groups = sensitivity.param_layout(env)
+    for grp in ("sagittal", "mass", "F_max", "l_opt", "l_slack", "contact"):
+        assert np.any(g[np.array(groups) == grp] != 0.0), grp
+
+
+@pytest.mark.slow
+def test_jacobian_finite_one_stride(walker):
+    """All 5 x 83 derivatives finite through one stride (1.1 s), checkpointed."""
+    env, phys, _, x0 = walker
+    n = int(round(sensitivity.DEFAULT_STRIDE_S / env.cfg.dt))
+    jac, y, aux = jax.jit(lambda x: sensitivity.jacobian(
+        env, x, phys, None, n, "rev", sensitivity.auto_block(n)))(x0)
+    assert np.all(np.isfinite(np.asarray(jac))) and np.all(np.isfinite(np.asarray(y)))
+
+
+@pytest.mark.x64
+def test_fd_agreement_switch_free_window():
+    """Float64 central FD vs jacrev on a 25 ms window without mode switches."""
+    if not jax.config.jax_enable_x64:
+        pytest.skip("needs JAX_ENABLE_X64=1")
+    cfg = sim.SimConfig()
+    vec = params.default_table().nominal
+    w = sensitivity._Walker(cfg, vec, chunk=20)
+    _, tr, states = w.rollout(40, keep_states=True)  # 0.4 s
+    n_win = 50
+    k0 = sensitivity.find_window(tr["mode"], tr["alive"], 100, n_win, 20)
+    assert k0 is not None
+    r = sensitivity._fd_check(w, states[k0 // 20], n_win, 1e-6, "rev", 0,
+                              sensitivity.OutcomeOptions(), False)
+    for o, e in r["errors"].items():
+        assert e["max_rel"] <= 1e-3, (o, e)
