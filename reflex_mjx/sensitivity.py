@@ -340,32 +340,53 @@ def normalized(jac: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.where(y[:, None] != 0, jac * np.asarray(x)[None, :] / y[:, None], np.nan)
 
 
+def kinks(y0: np.ndarray, y_pts: np.ndarray, h: np.ndarray, scale: np.ndarray,
+          tol: float = 1e-2) -> np.ndarray:
+    """(m, n) mask of parameters at which an outcome is not differentiable:
+    the one-sided differences disagree by more than ``tol`` of the larger
+    one (smooth functions differ by O(h y''); a kink, e.g. a prestimulation
+    sitting on the 0.01 stimulation clip, by O(y'))."""
+    n = len(h)
+    d_plus = ((y_pts[:n] - y0[None]) / h[:, None]).T * scale[None]
+    d_minus = ((y0[None] - y_pts[n:]) / h[:, None]).T * scale[None]
+    big = np.maximum(np.abs(d_plus), np.abs(d_minus))
+    ref = 1e-3 * np.max(big, axis=1, keepdims=True) + 1e-300
+    return np.abs(d_plus - d_minus) > tol * np.maximum(big, ref)
+
+
 def compare(ad: np.ndarray, fd: np.ndarray, scale: np.ndarray, y: np.ndarray,
-            names: tuple[str, ...], floor: float = 1e-3) -> dict:
+            names: tuple[str, ...], kink: np.ndarray | None = None,
+            floor: float = 1e-3) -> dict:
     """Relative error of autodiff vs finite differences per outcome.
 
     Both are scaled to elasticities e = J scale / |y|; the error of parameter
     i is |e_ad - e_fd| / max(|e_fd|, floor * max_j |e_fd,j|). Statistics are
     over the parameters whose |e_fd| or |e_ad| exceeds that floor (the others
-    are < floor of the largest sensitivity in both).
+    are < floor of the largest sensitivity in both) and, if ``kink`` (m, n) is
+    given, that are not at a kink of the outcome (reported separately: no
+    derivative exists there, so AD and FD legitimately differ).
     """
     out = {}
+    kink = np.zeros(ad.shape, bool) if kink is None else kink
     for j, name in enumerate(OUTCOMES):
         s = scale / max(abs(float(y[j])), 1e-30)
         ea, ef = ad[j] * s, fd[j] * s
         ref = floor * max(float(np.max(np.abs(ef))), 1e-30)
-        rel = np.abs(ea - ef) / np.maximum(np.abs(ef), ref)
-        keep = (np.abs(ef) >= ref) | (np.abs(ea) >= ref)
-        if not np.all(np.isfinite(ea)):
-            keep |= ~np.isfinite(ea)
-            rel = np.where(np.isfinite(rel), rel, np.inf)
-        r = rel[keep]
-        worst = int(np.argmax(np.where(keep, rel, -1.0)))
+        with np.errstate(invalid="ignore"):
+            rel = np.abs(ea - ef) / np.maximum(np.abs(ef), ref)
+        rel = np.where(np.isfinite(rel), rel, np.inf)
+        keep = (np.abs(ef) >= ref) | (np.abs(ea) >= ref) | ~np.isfinite(ea)
+        smooth = keep & ~kink[j]
+        r = rel[smooth]
+        worst = int(np.argmax(np.where(smooth, rel, -1.0)))
+        k_idx = np.flatnonzero(keep & kink[j])
         out[name] = {
             "max_rel": float(np.max(r)) if r.size else 0.0,
             "median_rel": float(np.median(r)) if r.size else 0.0,
             "n_params": int(r.size),
-            "worst_param": names[worst],
+            "worst_param": names[worst] if r.size else None,
+            "max_rel_incl_kinks": float(np.max(rel[keep])) if keep.any() else 0.0,
+            "kink_params": {names[i]: float(rel[i]) for i in k_idx},
         }
     return out
 
@@ -500,7 +521,7 @@ def _fd_check(w: _Walker, s0, n_steps: int, rel_step: float, mode: str, block: i
     y_pts = np.asarray(w.batch_fn(n_steps, opts, from_init)(pts, s0), np.float64)
     t_fd = time.time() - t0
     fd = fd_jacobian(y_pts, h)
-    res = compare(jac, fd, scale, y, names)
+    res = compare(jac, fd, scale, y, names, kinks(y, y_pts, h, scale))
     return {"n_steps": n_steps, "duration_s": n_steps * w.env.cfg.dt,
             "rel_step": rel_step, "alive_end": float(aux["alive"]),
             "outcomes": dict(zip(OUTCOMES, map(float, y), strict=True)),
@@ -664,7 +685,10 @@ def _run_fd(w0: _Walker, base_cfg, vec, chunk, n_warm_chunks, n_h, from_init, mo
         "relative error per parameter |e_ad - e_fd| / max(|e_fd|, 1e-3 max|e_fd|) "
         "with e = dy/dx * scale(x) / |y| (elasticities; scale = |x|, or 1% of the "
         "bound range for a zero control parameter); max/median over the parameters "
-        "whose |e| exceeds that floor"),
+        "whose |e| exceeds that floor and where the outcome is differentiable; "
+        "kink_params: parameters whose one-sided differences disagree by > 1% "
+        "(a kink at this point, e.g. a prestimulation on the 0.01 clip), with "
+        "their errors, and max_rel_incl_kinks"),
         "float64": bool(jax.config.jax_enable_x64)}
 
     # ---- (a) exact law on a switch-free window of the horizon

@@ -27,20 +27,37 @@ def _dtype():
 
 
 def _tol():
-    """check_grads tolerances for the active precision."""
+    """check_grads tolerances for the active precision (inputs scaled to O(1))."""
     return dict(atol=2e-2, rtol=2e-2, eps=1e-3) if _dtype() == jnp.float32 else \
         dict(atol=1e-6, rtol=1e-6, eps=1e-6)
+
+
+def _check_scaled(f, args):
+    """check_grads of f around ``args`` in coordinates u = (x - x0) / s with s =
+    max(|x0|, 0.01) elementwise: one FD step then fits inputs of any unit
+    (N, m, m/s) and stays off the kinks the test states keep their distance to."""
+    leaves, tree = jax.tree.flatten(args)
+    scale = [jnp.maximum(jnp.abs(a), 1e-2) for a in leaves]
+
+    def g(*us):
+        xs = [a + s * u for a, s, u in zip(leaves, scale, us, strict=True)]
+        return f(*jax.tree.unflatten(tree, xs))
+
+    zeros = tuple(jnp.zeros_like(a) for a in leaves)
+    check_grads(jax.jit(g), zeros, order=1, modes=("fwd", "rev"), **_tol())
 
 
 # ---------------------------------------------------------------------------
 # muscle
 # ---------------------------------------------------------------------------
 def _interior_muscle_state(mp, rng):
-    """act, l_ce, l_mtu (2, 9) with lambda in (0.8, 0.95), SE strain 1.5-3 %, so
-    that no branch of f_l / f_PE / f_BE / f_SE / f_v^-1 / the v clip switches."""
+    """act, l_ce, l_mtu (2, 9) with lambda in (0.8, 0.95), a stretched tendon and
+    a concentric f_v in (0.3, 0.8), so that no branch of f_l / f_PE / f_BE /
+    f_SE / f_v^-1 / the v clip switches."""
     lam = rng.uniform(0.8, 0.95, (2, 9))
     act = rng.uniform(0.3, 0.7, (2, 9))
-    strain = rng.uniform(0.015, 0.03, (2, 9))
+    f_se = rng.uniform(0.3, 0.8, (2, 9)) * act * np.asarray(muscle.force_length(lam))
+    strain = muscle.EPS_REF_SE * np.sqrt(f_se)
     l_opt, l_slack = np.asarray(mp.l_opt), np.asarray(mp.l_slack)
     l_ce = lam * l_opt
     l_mtu = l_ce + l_slack * (1.0 + strain)
@@ -62,7 +79,7 @@ def test_mtu_state_derivative_grads():
     force, v_ce = f(*args)
     v_norm = np.asarray(v_ce) / np.asarray(mp.v_max * mp.l_opt)
     assert np.all((v_norm > -0.9) & (v_norm < 0.0)), "not an interior concentric state"
-    check_grads(f, args, order=1, modes=("fwd", "rev"), **_tol())
+    _check_scaled(f, args)
 
 
 def test_muscle_step_grads():
@@ -76,8 +93,7 @@ def test_muscle_step_grads():
                              jnp.asarray(l_mtu, dt), mp, 5e-4)
         return new.act, new.l_ce
 
-    check_grads(f, (jnp.asarray(act, dt), jnp.asarray(l_ce, dt), stim), order=1,
-                modes=("fwd", "rev"), **_tol())
+    _check_scaled(f, (jnp.asarray(act, dt), jnp.asarray(l_ce, dt), stim))
 
 
 # ---------------------------------------------------------------------------
@@ -117,10 +133,7 @@ def test_contact_forces_grads_sliding(smooth_width):
 
     new, out = contact.forces(state, pc, vc, pv, vv, cp, ground, opts)
     assert np.all(np.asarray(new.stick) == 0) and np.all(np.asarray(out.normal) > 0)
-    # k_z and mu_sl enter in N; scale them so the FD step is relative
-    g = lambda pc, vc, pv, vv, a, b: f(pc, vc, pv, vv, cp.k_z * a, cp.mu_sl * b)  # noqa: E731
-    one = jnp.ones((), dt)
-    check_grads(g, (pc, vc, pv, vv, one, one), order=1, modes=("fwd", "rev"), **_tol())
+    _check_scaled(f, (pc, vc, pv, vv, cp.k_z, cp.mu_sl))
 
 
 def test_contact_forces_grads_sticking():
@@ -139,7 +152,7 @@ def test_contact_forces_grads_sticking():
 
     new, _ = contact.forces(state, pc, vc, pv, vv, cp, ground)
     assert np.all(np.asarray(new.stick) == 1)
-    check_grads(f, (pv, vv), order=1, modes=("fwd", "rev"), **_tol())
+    _check_scaled(f, (pv, vv))
 
 
 # ---------------------------------------------------------------------------
@@ -175,7 +188,7 @@ def _stance_signals(dt):
     short_d[:, s["F_HAM"]] = [300.0, 250.0]
     short_d[:, s["F_GLU"]] = [200.0, 150.0]
     short_d[:, s["l_HFL"]] = [0.9, 0.85]
-    short_d[:, s["l_HAM"]] = [0.95, 1.0]
+    short_d[:, s["l_HAM"]] = [0.95, 0.87]
     short_d[:, s["F_leg"]] = [600.0, 0.0]
     short_d[:, s["pitch"]] = 0.2
     short_d[:, s["dpitch"]] = 0.3
@@ -193,6 +206,9 @@ def test_stimulation_grads_stance(rect_width):
     dt = _dtype()
     table = params.default_table()
     p = {k: jnp.asarray(v, dt) for k, v in params.as_dict(table.nominal, table).items()}
+    # nominal prestimulations sit on the 0.01 clip (a kink): move them inside
+    for i, k in enumerate(sorted(k for k in p if k.startswith("S0_"))):
+        p[k] = jnp.asarray(0.03 + 0.01 * i, dt)
     opts = reflex.ReflexOptions(rect_width=rect_width)
     stance = jnp.asarray([[1.0], [0.0]], dt)
     state = reflex.init_state(stance[:, 0], jnp.asarray(0.2, dt))
@@ -211,17 +227,7 @@ def test_stimulation_grads_stance(rect_width):
     free[1, [MI["SOL"], MI["GAS"]]] = False  # swing SOL/GAS are the constant 0.01
     assert np.all((stim[free] > 0.012) & (stim[free] < 0.99)), stim
     assert np.all(np.abs(tau) > 1.0)
-    # scale parameters and sensors to O(1) so one FD step fits all of them
-    p_scale = {k: jnp.maximum(jnp.abs(v), 0.01) for k, v in p.items()}
-    s_long, s_mid, s_short = (jnp.maximum(jnp.abs(a), 0.01) for a in (long_d, mid_c, short_d))
-
-    def g(pu, lu, mu, su):
-        pp = {k: pu[k] * p_scale[k] for k in p}
-        return f(pp, lu * s_long, mu * s_mid, su * s_short)
-
-    args = ({k: p[k] / p_scale[k] for k in p}, long_d / s_long, mid_c / s_mid,
-            short_d / s_short)
-    check_grads(g, args, order=1, modes=("fwd", "rev"), **_tol())
+    _check_scaled(f, (p, long_d, mid_c, short_d))
 
 
 # ---------------------------------------------------------------------------
@@ -256,8 +262,11 @@ def test_stride_time_and_window_search():
     mode = np.zeros((100, 3))
     mode[30:, 0] = 1.0
     alive = np.ones(100)
-    assert sensitivity.find_window(mode, alive, 0, 20, 10) == 30
-    assert sensitivity.find_window(mode, alive, 0, 90, 10) is None
+    assert sensitivity.find_window(mode, alive, 0, 20, 10) == 0
+    assert sensitivity.find_window(mode, alive, 0, 40, 10) == 30  # change at 29 -> 30
+    assert sensitivity.find_window(mode, alive, 0, 75, 10) is None
+    alive[80:] = 0.0
+    assert sensitivity.find_window(mode, alive, 0, 50, 10) is None
 
 
 # ---------------------------------------------------------------------------
@@ -280,7 +289,9 @@ def test_gradient_finite_100_steps(walker):
         y, _ = sensitivity.horizon_outcomes(env, x, phys, None, 100)
         return y[0] + y[1]
 
-    g = np.asarray(jax.jit(jax.grad(loss))(x0))
+    # a 100-step test needs no optimized code: the cheapest backend compile
+    fast = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+    g = np.asarray(jax.jit(jax.grad(loss)).lower(x0).compile(fast)(x0))
     assert np.all(np.isfinite(g))
     names, groups = sensitivity.param_layout(env)
     for grp in ("sagittal", "mass", "F_max", "l_opt", "l_slack", "contact"):
@@ -312,4 +323,8 @@ def test_fd_agreement_switch_free_window():
     r = sensitivity._fd_check(w, states[k0 // 20], n_win, 1e-6, "rev", 0,
                               sensitivity.OutcomeOptions(), False)
     for o, e in r["errors"].items():
+        print(o, e)
         assert e["max_rel"] <= 1e-3, (o, e)
+        # kinks only where a parameter sits on a switch (prestimulations at the
+        # 0.01 stimulation clip in the nominal table)
+        assert all(k.startswith("S0_") for k in e["kink_params"]), e["kink_params"]
