@@ -73,7 +73,7 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
     n_steps = sim.n_steps_for(duration, dt)
     devs = jax.local_devices()
     nd = min(n_devices or len(devs), len(devs), batch)
-    ev = optimize.make_population_eval(env, phys, n_steps, nd)
+    ev = optimize.make_population_eval(env, phys, n_steps, nd, unroll=unroll)
     vec = params_lib.default_table().nominal if params is None else params
     pop = jnp.asarray(np.tile(vec, (batch, 1)), jnp.float32)
     fn = jax.jit(ev)

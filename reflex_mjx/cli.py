@@ -137,7 +137,7 @@ def cmd_optimize(args) -> int:
             raise UserError(f"unknown optimize option {k!r} in {args.config}")
     kw = dict(cfg_file)
     for k in ("popsize", "generations", "sigma", "seed", "duration", "checkpoint_every",
-              "restart", "stagnation", "dt", "max_wall_s", "chunk"):
+              "restart", "stagnation", "dt", "max_wall_s", "chunk", "n_runs"):
         v = getattr(args, k, None)
         if v is not None:
             kw[k] = v
@@ -306,6 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stagnation", type=_pos_int("stagnation"))
     p.add_argument("--max-wall-s", dest="max_wall_s", type=_positive("max-wall-s"))
     p.add_argument("--chunk", type=_pos_int("chunk"))
+    p.add_argument("--runs", dest="n_runs", type=_pos_int("runs"),
+                   help="independent CMA-ES runs advanced together in one call "
+                        "(fills a GPU; needs --restart none)")
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')

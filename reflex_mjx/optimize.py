@@ -67,6 +67,10 @@ class OptimizeConfig:
         time [s]; None = no limit. Resume continues where it stopped.
       sim_options: model/cost option overrides, as ``sim.with_options`` keys
         (e.g. {"cost.fall_measure": "progress"}).
+      n_runs: independent CMA-ES runs (different random streams, same start)
+        advanced together: their populations are evaluated in one batch of
+        n_runs x popsize walkers per generation, which fills a GPU whose step
+        latency does not grow with the batch. IPOP restarts need n_runs = 1.
     """
 
     popsize: int = 32
@@ -84,6 +88,7 @@ class OptimizeConfig:
     dt: float = 0.0005
     max_wall_s: float | None = None
     sim_options: tuple = ()
+    n_runs: int = 1
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -98,6 +103,10 @@ class OptimizeConfig:
             raise ValueError(f"dt must be positive, got {self.dt}")
         if self.restart not in ("none", "ipop"):
             raise ValueError(f"restart must be 'none' or 'ipop', got {self.restart!r}")
+        if self.n_runs < 1:
+            raise ValueError(f"n_runs must be >= 1, got {self.n_runs}")
+        if self.n_runs > 1 and self.restart != "none":
+            raise ValueError("several runs at once (n_runs > 1) need restart='none'")
 
 
 def pad_to(n: int, k: int) -> int:
@@ -112,7 +121,7 @@ def default_chunk() -> int | None:
 
 
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
-                         n_devices: int = 1, chunk: int | None = None):
+                         n_devices: int = 1, chunk: int | None = None, unroll: int = 1):
     """Function (P, 48) values -> dict of (P,) summaries, sharded over devices.
 
     The population is padded to a multiple of ``n_devices`` (padding repeats the
@@ -122,7 +131,7 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
     chunk = chunk or default_chunk()
 
     def eval_one(pv):
-        out = sim.evaluate(env, pv, phys, n_steps)
+        out = sim.evaluate(env, pv, phys, n_steps, unroll=unroll)
         return {k: out[k] for k in keys}
 
     def eval_local(pop):
@@ -215,8 +224,31 @@ class Optimizer:
             state, _ = es.tell(k_tell, pop, fit, state, es_params)
             return state, fit, pop, out
 
+        n_runs = self.cfg.n_runs
+
+        def multi_generation(key, states):
+            # K independent CMA-ES states, one evaluation batch of K x P walkers
+            keys = jax.random.split(key, n_runs)
+
+            def ask(k, st):
+                k_ask, k_tell = jax.random.split(k)
+                pop, st = es.ask(k_ask, st, es_params)
+                return jnp.clip(pop, 0.0, 1.0), st, k_tell
+
+            pops, states, k_tells = jax.vmap(ask)(keys, states)
+            flat = pops.reshape(n_runs * popsize, -1)
+            out = evaluate(jax.vmap(self.to_full)(flat).astype(jnp.float32))
+            fit = sanitize(out["cost"], self.worst)
+            states = jax.vmap(lambda k, p, f, st: es.tell(k, p, f, st, es_params)[0])(
+                k_tells, pops, fit.reshape(n_runs, popsize), states)
+            return states, fit, flat, out
+
         if jax.process_count() > 1:
+            if n_runs > 1:
+                raise ValueError("n_runs > 1 is not supported in multi-process runs")
             generation = self._multihost_generation(es, es_params, evaluate)
+        elif n_runs > 1:
+            generation = jax.jit(multi_generation)
         else:
             generation = jax.jit(generation)
         fn = (es, es_params, generation)
@@ -324,7 +356,12 @@ class Optimizer:
         root = jax.random.key(cfg.seed)
         if ck is None:
             es, es_params, _ = self._generation_fn(cfg.popsize)
-            state = es.init(jax.random.fold_in(root, 2**31 - 1), self.z0(), es_params)
+            k_init = jax.random.fold_in(root, 2**31 - 1)
+            if cfg.n_runs > 1:
+                state = jax.vmap(lambda k: es.init(k, self.z0(), es_params))(
+                    jax.random.split(k_init, cfg.n_runs))
+            else:
+                state = es.init(k_init, self.z0(), es_params)
             ck = {"gen": 0, "restart": 0, "popsize": cfg.popsize,
                   "state": jax.device_get(state), "best_cost": float("inf"),
                   "best_z": np.asarray(self.z0()), "best_gen": 0, "last_improve": 0}
@@ -367,7 +404,7 @@ class Optimizer:
                 self._write_best(ck["best_z"], ck["best_cost"], g)
             n_walk = int(np.sum(~np.asarray(out["fell"])))
             n_steady = int(np.sum(np.asarray(out["steady"])))
-            sigma = float(state.std)
+            sigma = float(jnp.mean(state.std))  # mean over runs when n_runs > 1
             if self.is_writer:
                 with open(hist_path, "a", newline="") as f:
                     csv.writer(f).writerow([g, ck["restart"], ck["popsize"], ck["best_cost"],

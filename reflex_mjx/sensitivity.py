@@ -73,11 +73,16 @@ class OutcomeOptions:
       peak_temp: temperature of the soft maximum of F_z [N].
       lat_temp: temperature of the soft max/min of the lateral COM [m].
       min_distance: lower bound of the distance in the CoT [m].
+      drop_frac, drop_width: the trunk-drop measure (aux ``trunk_drop``) is the
+        mean over steps of w softplus((drop_frac h0 - h)/w), h the trunk COM
+        height, h0 its initial height [1], [m].
     """
 
     peak_temp: float = static_field(default=5.0)
     lat_temp: float = static_field(default=5e-4)
     min_distance: float = static_field(default=1e-3)
+    drop_frac: float = static_field(default=0.85)
+    drop_width: float = static_field(default=0.01)
 
 
 # ---------------------------------------------------------------------------
@@ -202,6 +207,7 @@ class _Acc:
     lse_fz: Array  # (2,)
     lse_ymax: Array
     lse_ymin: Array
+    drop: Array
 
 
 def _com(env: sim.Env, d) -> Array:
@@ -249,7 +255,8 @@ def horizon_outcomes(env: sim.Env, x: Array, phys: sim.PhysParams, s0: sim.SimSt
       opts: accumulator options.
 
     Returns:
-      (y in OUTCOMES order, aux dict: alive, energy_J, distance_m, mass_kg).
+      (y in OUTCOMES order, aux dict: alive, energy_J, distance_m, mass_kg,
+      trunk_drop [m] (differentiable, see OutcomeOptions)).
     """
     env_t, pvec, phys_t = unpack(env, x, phys)
     if s0 is None:
@@ -261,7 +268,8 @@ def horizon_outcomes(env: sim.Env, x: Array, phys: sim.PhysParams, s0: sim.SimSt
     com0 = _com(env_t, s0.data)
     neg = jnp.asarray(-1e9, dtype)
     acc0 = _Acc(energy=jnp.zeros((), dtype), lse_fz=jnp.full((2,), neg),
-                lse_ymax=neg, lse_ymin=neg)
+                lse_ymax=neg, lse_ymin=neg, drop=jnp.zeros((), dtype))
+    h_drop = opts.drop_frac * s0.h0
 
     def body(carry, _):
         s, acc = carry
@@ -272,6 +280,8 @@ def horizon_outcomes(env: sim.Env, x: Array, phys: sim.PhysParams, s0: sim.SimSt
             lse_fz=jnp.logaddexp(acc.lse_fz, out.grf[:, 2] / opts.peak_temp),
             lse_ymax=jnp.logaddexp(acc.lse_ymax, y),
             lse_ymin=jnp.logaddexp(acc.lse_ymin, -y),
+            drop=acc.drop + opts.drop_width * jnp.logaddexp(
+                0.0, (h_drop - s2.data.xipos[trunk, 2]) / opts.drop_width),
         )
         return (s2, acc), None
 
@@ -290,7 +300,8 @@ def horizon_outcomes(env: sim.Env, x: Array, phys: sim.PhysParams, s0: sim.SimSt
     dv2 = jnp.sum((v_avg - jnp.asarray(cc.v_target, dtype)) ** 2)
     cost = cc.c1 * jnp.sqrt(dv2 + 1e-12) + cc.c2 * cot
     y = jnp.stack([speed, cot, peak, lat, cost])
-    aux = {"alive": s.alive, "energy_J": acc.energy, "distance_m": dist, "mass_kg": mass}
+    aux = {"alive": s.alive, "energy_J": acc.energy, "distance_m": dist, "mass_kg": mass,
+           "trunk_drop": acc.drop / n_steps}
     return y, aux
 
 

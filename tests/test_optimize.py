@@ -70,3 +70,18 @@ def test_config_validation():
 def test_pad_to():
     assert optimize.pad_to(5, 2) == 6
     assert optimize.pad_to(4, 2) == 4
+
+
+def test_several_runs_in_one_call(tmp_path):
+    """n_runs independent CMA-ES states advance in one jitted generation."""
+    cfg = _cfg(n_runs=3, generations=2)
+    opt = optimize.Optimizer(cfg, params.default_table().nominal, tmp_path / "k",
+                             log=lambda *_: None)
+    ck = opt.run()
+    mean = np.asarray(ck["state"].mean)
+    assert mean.shape == (3, 48)
+    assert not np.allclose(mean[0], mean[1])  # different random streams
+    (_, _, gen_fn), = opt._gen_fns.values()
+    assert gen_fn._cache_size() == 1  # never recompiled between generations
+    with pytest.raises(ValueError, match="restart"):
+        _cfg(n_runs=2, restart="ipop").validate()
