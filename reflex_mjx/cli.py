@@ -87,8 +87,9 @@ def _progress_printer(label):
     return show
 
 
-def cmd_simulate(args) -> int:
-    from reflex_mjx import api, plots
+def _simulate_and_write(args, report: bool):
+    """Shared by simulate and report: run, then write summary, GRF files, report."""
+    from reflex_mjx import api, gait, plots
 
     cfg = _sim_cfg(args)
     vec = api.load_params(args.params)
@@ -99,18 +100,19 @@ def cmd_simulate(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     summary = dict(res.summary)
     summary["params"] = str(args.params) if args.params else "nominal"
-    if res.record is not None:
-        from reflex_mjx import gait
-
-        summary.update(gait.metrics(res.record, cfg))
-        plots.write_grf_csv(out / "grf.csv", res.record)
-        plots.plot_grf(out / "grf.png", res.record)
+    summary.update(gait.metrics(res.record, cfg))
+    plots.write_grf_csv(out / "grf.csv", res.record)
+    plots.plot_grf(out / "grf.png", res.record)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    if args.report and res.record is not None:
-        from reflex_mjx import report
+    if report:
+        from reflex_mjx import report as report_lib
 
-        report.make_report(res.record, cfg, out, summary)
-    s = summary
+        report_lib.make_report(res.record, cfg, out, summary)
+    return summary, out
+
+
+def cmd_simulate(args) -> int:
+    s, out = _simulate_and_write(args, args.report)
     fall = f"fell at {s['fall_time_s']:.2f} s" if s["fell"] else "did not fall"
     print(f"simulated {s['duration_s']} s in {s['wall_s']:.1f} s: {fall}, "
           f"distance {s['distance_m'][0]:.2f} m, speed {s['speed_mps'][0]:.2f} m/s, "
@@ -209,58 +211,8 @@ def cmd_bench(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from reflex_mjx import api, gait, report
-
-    cfg = _sim_cfg(args)
-    vec = api.load_params(args.params)
-    record_every = max(1, int(round(args.record_dt / cfg.dt)))
-    res = api.simulate(vec, duration=args.duration, cfg=cfg, record_every=record_every,
-                       progress=_progress_printer("simulate"))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = dict(res.summary)
-    summary.update(gait.metrics(res.record, cfg))
-    report.make_report(res.record, cfg, out, summary)
+    _, out = _simulate_and_write(args, report=True)
     print(f"report -> {out}")
-    return 0
-
-
-def cmd_sensitivity(args) -> int:
-    # float64 must be on before any model or array is built (--fd-check)
-    import jax
-
-    if args.fd_check:
-        jax.config.update("jax_enable_x64", True)
-    from reflex_mjx import api, sensitivity
-
-    if not args.strides <= 3:
-        print("reflex-mjx: note: horizons over 3 strides give chaotic, uninformative "
-              "gradients", file=sys.stderr)
-    if args.width < 0:
-        raise UserError(f"width must be >= 0, got {args.width}")
-    if args.warmup < 0:
-        raise UserError(f"warmup must be >= 0, got {args.warmup}")
-    cfg = _sim_cfg(args)
-    vec = api.load_params(args.params)
-    widths = tuple(float(w) for w in args.fd_widths.split(",")) if args.fd_widths else None
-    if widths is not None and any(not (w >= 0) for w in widths):
-        raise UserError(f"--fd-widths must be non-negative numbers, got {args.fd_widths!r}")
-    kw = {"fd_widths": widths} if widths else {}
-    s = sensitivity.run(vec, args.out, strides=args.strides, warmup=args.warmup,
-                        width=args.width, cfg=cfg, mode=args.mode, block=args.block,
-                        fd_check=args.fd_check, fd_horizon=args.fd_horizon,
-                        log=lambda m: print(m, file=sys.stderr), **kw)
-    out = Path(args.out)
-    y = s["outcomes"]
-    print(f"sensitivity over {s['horizon_s']:.2f} s: speed {y['speed']:.3f} m/s, "
-          f"CoT {y['cot']:.3f} J/(kg m), peak GRF {y['peak_grf']:.0f} N, lateral "
-          f"excursion {y['lat_excursion'] * 100:.1f} cm, cost {y['cost']:.3f} -> "
-          f"{out / 'sensitivity.csv'}")
-    if "fd_check" in s:
-        e = s["fd_check"]["window_exact"]["errors"]
-        worst = max(v["max_rel"] for v in e.values())
-        print(f"FD check (float64, switch-free window, width 0): max relative error "
-              f"{worst:.2e} -> {out / 'fd_check.json'}")
     return 0
 
 
