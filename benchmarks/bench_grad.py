@@ -36,9 +36,9 @@ from reflex_mjx import params, sensitivity, sim  # noqa: E402
 CONFIGS = ("fwd", "grad", "grad_ckpt", "jacrev", "jacrev_ckpt", "jacfwd")
 
 
-def _fn(name, env, phys, n, block):
+def _fn(name, env, phys, n, block, opts):
     def y_of(x):
-        return sensitivity.horizon_outcomes(env, x, phys, None, n, block)[0]
+        return sensitivity.horizon_outcomes(env, x, phys, None, n, block, opts)[0]
 
     if name == "fwd":
         return y_of
@@ -51,10 +51,10 @@ def _fn(name, env, phys, n, block):
     raise ValueError(name)
 
 
-def bench(name, env, phys, x0, n, repeats):
+def bench(name, env, phys, x0, n, repeats, opts):
     block = sensitivity.auto_block(n) if name.endswith("_ckpt") else 0
     t0 = time.perf_counter()
-    compiled = jax.jit(_fn(name, env, phys, n, block)).lower(x0).compile()
+    compiled = jax.jit(_fn(name, env, phys, n, block, opts)).lower(x0).compile()
     t_compile = time.perf_counter() - t0
     mem = compiled.memory_analysis()
     times = []
@@ -75,11 +75,14 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--params", default=None, help="parameter file (default nominal)")
     ap.add_argument("--x64", action="store_true", help="float64")
+    ap.add_argument("--width", type=float, default=0.1,
+                    help="model variant (sensitivity.variant; 0 = exact simulator)")
     args = ap.parse_args(argv)
     if args.x64:
         jax.config.update("jax_enable_x64", True)
     dtype = jnp.result_type(float)
-    env = sim.make_env()
+    cfg, opts = sensitivity.variant(sim.SimConfig(), args.width)
+    env = sim.make_env(cfg)
     phys = sim.default_phys(dtype)
     vec = params.load(args.params) if args.params else params.default_table().nominal
     x0 = sensitivity.pack(env, jnp.asarray(vec, dtype), phys)
@@ -87,14 +90,14 @@ def main(argv=None):
     for n in args.n_steps:
         base = None
         for name in args.configs:
-            r = bench(name, env, phys, x0, n, args.repeats)
+            r = bench(name, env, phys, x0, n, args.repeats, opts)
             sim_s = n * env.cfg.dt
             if name == "fwd":
                 base = r["run_s"]
             r.update({
                 "n_steps": n, "sim_s": sim_s, "run_s_per_sim_s": r["run_s"] / sim_s,
                 "ratio_to_fwd": (r["run_s"] / base) if base else None,
-                "n_params": int(x0.shape[0]), "dtype": str(dtype),
+                "n_params": int(x0.shape[0]), "dtype": str(dtype), "width": args.width,
                 "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
                 "host": platform.node(), "cpu_count": os.cpu_count(),
             })

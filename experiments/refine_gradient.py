@@ -1,8 +1,9 @@
 """Gradient refinement of a walking parameter set (optax) and a 20 s re-check.
 
-Objective (smooth, fixed horizon, lower is better), averaged over K start
-states taken from a warm-up rollout with the *current* parameters (at the end
-of the warm-up and every half stride after it):
+Objective (smooth, fixed horizon, lower is better) of the stabilized model
+variant ``sensitivity.variant(cfg, --width)``, averaged over K start states
+taken from a warm-up rollout with the *current* parameters (at the end of the
+warm-up and every half stride after it):
 
     J = CoT + c_1 sqrt((v - v_t)^2 + 0.01^2) + w_fall * trunk_drop
 
@@ -54,8 +55,9 @@ def main(argv=None):
     ap.add_argument("--warmup", type=float, default=1.0, help="warm-up before the starts [s]")
     ap.add_argument("--strides", type=float, default=1.0, help="horizon per start [strides]")
     ap.add_argument("--starts", type=int, default=2, help="start states (half a stride apart)")
-    ap.add_argument("--width", type=float, default=0.0,
-                    help="smoothing width of the objective's model (0 = exact law)")
+    ap.add_argument("--width", type=float, default=0.1,
+                    help="model variant of the objective (sensitivity.variant; 0 = the "
+                         "exact simulator, whose stride-long gradients overflow)")
     ap.add_argument("--groups", default="sagittal,lateral", help="optimized groups")
     ap.add_argument("--w-fall", type=float, default=100.0, help="trunk-drop weight [1/m]")
     ap.add_argument("--eval-duration", type=float, default=20.0,
@@ -76,7 +78,7 @@ def main(argv=None):
     table = params.default_table()
     vec0 = params.load(path, table)
     base_cfg = sim.SimConfig()
-    cfg = sensitivity.smooth_config(base_cfg, args.width)
+    cfg, ropts = sensitivity.variant(base_cfg, args.width)
     env = sim.make_env(cfg)
     phys = sim.default_phys()
     dt = cfg.dt
@@ -84,7 +86,7 @@ def main(argv=None):
     v_t = float(cfg.cost.v_target[0])
 
     # ---- stride time from a traced warm-up of the start parameters
-    w = sensitivity._Walker(cfg, vec0, chunk=20)
+    w = sensitivity._Walker(cfg, vec0, chunk=20, opts=ropts)
     n_chunks = int(round((args.warmup + 1.5) / (20 * dt)))
     _, tr, _ = w.rollout(n_chunks)
     t_stride = sensitivity.stride_time(tr["fz"], dt) or sensitivity.DEFAULT_STRIDE_S
@@ -104,7 +106,8 @@ def main(argv=None):
         """K start states of the warm-up with these parameters (no gradient)."""
         s = sim.init_state(env, pvec, phys)
         run = lambda s, n: jax.lax.scan(  # noqa: E731
-            lambda c, _: (sim.step(env, pvec, phys, c)[0], None), s, None, length=n)[0]
+            lambda c, _: (sensitivity.step(env, pvec, phys, c, ropts.implicit_muscle)[0],
+                          None), s, None, length=n)[0]
         s = run(s, n_w)
         out = [s]
         for _ in range(args.starts - 1):
@@ -119,7 +122,7 @@ def main(argv=None):
         x = sensitivity.pack(env, pvec, phys)
 
         def one(s0):
-            y, aux = sensitivity.horizon_outcomes(env, x, phys, s0, n_h, block)
+            y, aux = sensitivity.horizon_outcomes(env, x, phys, s0, n_h, block, ropts)
             v, cot = y[0], y[1]
             j = (cot + cfg.cost.c1 * jnp.sqrt((v - v_t) ** 2 + 1e-4)
                  + args.w_fall * aux["trunk_drop"])

@@ -216,6 +216,51 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_sensitivity(args) -> int:
+    # float64 must be on before any model or array is built (--fd-check)
+    import jax
+
+    if args.fd_check:
+        jax.config.update("jax_enable_x64", True)
+    from reflex_mjx import api, sensitivity
+
+    if args.strides > 3:
+        print("reflex-mjx: note: horizons over 3 strides give chaotic, uninformative "
+              "gradients", file=sys.stderr)
+    if not args.width >= 0:
+        raise UserError(f"width must be >= 0, got {args.width}")
+    if not args.warmup >= 0:
+        raise UserError(f"warmup must be >= 0, got {args.warmup}")
+    cfg = _sim_cfg(args)
+    vec = api.load_params(args.params)
+    kw = {}
+    if args.fd_widths:
+        try:
+            widths = tuple(float(w) for w in args.fd_widths.split(","))
+        except ValueError:
+            raise UserError(f"--fd-widths must be a comma list of numbers, got "
+                            f"{args.fd_widths!r}") from None
+        if not all(w >= 0 for w in widths):
+            raise UserError(f"--fd-widths must be non-negative, got {args.fd_widths!r}")
+        kw["fd_widths"] = widths
+    s = sensitivity.run(vec, args.out, strides=args.strides, warmup=args.warmup,
+                        width=args.width, cfg=cfg, mode=args.mode, block=args.block,
+                        fd_check=args.fd_check, fd_horizon=args.fd_horizon,
+                        log=lambda m: print(m, file=sys.stderr), **kw)
+    out = Path(args.out)
+    y = s["outcomes"]
+    print(f"sensitivity over {s['horizon_s']:.2f} s (width {s['width']:g}): speed "
+          f"{y['speed']:.3f} m/s, CoT {y['cot']:.3f} J/(kg m), peak GRF "
+          f"{y['peak_grf']:.0f} N, lateral excursion {y['lat_excursion'] * 100:.1f} cm, "
+          f"cost {y['cost']:.3f} -> {out / 'sensitivity.csv'}")
+    if "fd_check" in s:
+        e = s["fd_check"]["window_exact"]["errors"]
+        worst = max(v["max_rel"] for v in e.values())
+        print(f"FD check (float64, switch-free window, exact law): max relative error "
+              f"{worst:.2e} -> {out / 'fd_check.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="reflex-mjx", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -291,12 +336,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="horizon in strides (1-3; 1.1 s each unless measured)")
     p.add_argument("--warmup", type=float, default=1.0,
                    help="warm-up rollout before the horizon [s] (0: start at init)")
-    p.add_argument("--width", type=float, default=0.0,
-                   help="smoothing width of the hybrid switches (0 = exact law)")
+    p.add_argument("--width", type=float, default=0.1,
+                   help="smoothing width [m/s] of the stabilized model variant "
+                        "(0 = the exact simulator; its stride-long derivatives overflow)")
     p.add_argument("--fd-check", dest="fd_check", action="store_true",
                    help="float64 finite-difference check -> DIR/fd_check.json")
     p.add_argument("--fd-widths", dest="fd_widths", default=None,
-                   help="comma list of widths for the FD table (default 0,0.003,0.01)")
+                   help="comma list of widths for the FD table (default 0,0.03,0.1)")
     p.add_argument("--fd-horizon", dest="fd_horizon", type=_positive("fd-horizon"),
                    default=None, help="horizon of the FD width table [s] (default: all)")
     p.add_argument("--mode", choices=("rev", "fwd"), default="rev",

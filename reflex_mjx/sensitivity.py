@@ -28,10 +28,20 @@ horizon, not of the warm-up), so the initial-condition parameters have zero
 derivatives unless ``warmup_steps == 0``, where the horizon starts from
 ``sim.init_state`` inside the differentiated function.
 
-Hybrid switches (stance/swing, stick/slide, rectifications) make the exact
-derivative of a long horizon uninformative; :func:`smooth_config` maps one
-dimensionless width to the smooth variants of ``reflex`` and ``contact``
-(width 0 is the exact hard law).
+Over a stride the exact derivative is not just uninformative but explodes:
+two explicitly integrated stiff pieces chatter in the forward run (bounded
+by saturation) while their linearization grows by ~10-50x per step, which
+overflows float32 within ~100 steps of such an episode:
+
+* the CE length of a muscle at minimal activation in the eccentric f_v
+  branch (swing-leg GAS: dt dv_ce/dl_ce ~ -50), and
+* a slowly sliding contact point (friction gain mu F_n / |v_t| at 1-2 cm/s).
+
+:func:`variant` maps one width w [m/s] to a stabilized, smooth model:
+``smooth_config`` (sliding direction regularized over w, softplus
+rectifications, sigmoid stance switch) plus an implicit CE-length
+update (backward Euler, :func:`step`). w = 0 is the exact simulator; w = 0.1 m/s (the CLI
+default) gives bounded adjoints over a stride and FD-consistent Jacobians.
 
 Entry point for the CLI: :func:`run` (jits, writes the CSV, plot and the
 finite-difference check). Everything else is a pure function.
@@ -52,7 +62,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reflex_mjx import constants, contact, sim
+from reflex_mjx import constants, joints, muscle, sim
 from reflex_mjx import params as params_lib
 from reflex_mjx.types import Array, static_field, struct
 
@@ -61,7 +71,8 @@ OUTCOME_UNITS = {"speed": "m/s", "cot": "J/(kg m)", "peak_grf": "N",
                  "lat_excursion": "m", "cost": "1"}
 DEFAULT_STRIDE_S = 1.1  # stride time used when none can be measured [s]
 PHYS_FIELDS = ("f_max", "l_opt", "l_slack")
-STANCE_WIDTH_PER_UNIT = 1000.0  # [N] of stance-switch width per unit smoothing width
+STANCE_WIDTH_PER_UNIT = 100.0  # stance-switch width [N] per smoothing width [m/s]
+RECT_WIDTH_PER_UNIT = 0.1  # rectification width per smoothing width
 STANCE_THRESHOLD_WIDTHS = 4.0  # smoothed stance threshold, in stance widths
 
 
@@ -76,6 +87,8 @@ class OutcomeOptions:
       drop_frac, drop_width: the trunk-drop measure (aux ``trunk_drop``) is the
         mean over steps of w softplus((drop_frac h0 - h)/w), h the trunk COM
         height, h0 its initial height [1], [m].
+      implicit_muscle: integrate l_ce with backward Euler (see :func:`step`);
+        False = the simulator's explicit Euler.
     """
 
     peak_temp: float = static_field(default=5.0)
@@ -83,6 +96,66 @@ class OutcomeOptions:
     min_distance: float = static_field(default=1e-3)
     drop_frac: float = static_field(default=0.85)
     drop_width: float = static_field(default=0.01)
+    implicit_muscle: bool = static_field(default=False)
+
+
+N_BISECT = 20  # bisection steps of the backward-Euler CE update (bracket / 2^20)
+
+
+def _ce_backward_euler(act: Array, l_ce: Array, l_mtu: Array, mp: muscle.MuscleParams,
+                       mopts: muscle.MuscleOptions, dt: float) -> Array:
+    """l' solving l' = l_ce + dt v_ce(act, l', l_mtu), elementwise (2, 9) [m].
+
+    The root is bracketed by the v clip, l_ce + dt [lo, hi] v_max l_opt, and
+    found by bisection without gradient; one Newton step on the differentiable
+    residual then gives the implicit-function derivative
+    dl'/dtheta = -(dg/dtheta) / (1 - dt dv/dl') (denominator floored at 0.5).
+    """
+    lo, hi = mopts.v_norm_clip
+
+    def resid(l, act, l_ce, l_mtu, mp):
+        return l - l_ce - dt * muscle.mtu_state_derivative(act, l, l_mtu, mp, mopts).v_ce
+
+    c = jax.lax.stop_gradient((act, l_ce, l_mtu, mp))
+    a = c[1] + dt * lo * c[3].v_max * c[3].l_opt  # resid <= 0
+    b = c[1] + dt * hi * c[3].v_max * c[3].l_opt  # resid >= 0
+
+    def bisect(_, ab):
+        a, b = ab
+        m = 0.5 * (a + b)
+        neg = resid(m, *c) < 0.0
+        return jnp.where(neg, m, a), jnp.where(neg, b, m)
+
+    a, b = jax.lax.fori_loop(0, N_BISECT, bisect, (a, b))
+    l0 = 0.5 * (a + b)
+    r, dr = jax.jvp(lambda l: resid(l, act, l_ce, l_mtu, mp), (l0,), (jnp.ones_like(l0),))
+    return l0 - r / jnp.maximum(dr, 0.5)
+
+
+def step(env: sim.Env, pvec: Array, phys: sim.PhysParams, s: sim.SimState,
+         implicit_muscle: bool = False) -> tuple[sim.SimState, sim.StepOutput]:
+    """``sim.step``, optionally with a backward-Euler CE-length update.
+
+    The explicit Euler l_ce <- l_ce + dt v_ce(l_ce) of the simulator is stable
+    in the forward run only through saturation: at minimal activation the
+    force balance makes dt dv_ce/dl_ce reach -50 or more (swing-leg GAS in the
+    eccentric f_v branch, HFL between the v clips), the CE length chatters
+    from one v clip to the other, and the linearization, hence every exact
+    derivative through it, grows by 10-50x per step. With ``implicit_muscle``
+    the update is backward Euler (:func:`_ce_backward_euler`), unconditionally
+    stable for the stiff direction. It replaces all ``muscle_substeps``;
+    forces, energy and the activation update of this step are unchanged.
+    """
+    s2, out = sim.step(env, pvec, phys, s)
+    if not implicit_muscle:
+        return s2, out
+    mp = phys.muscle
+    q = s.data.qpos[constants.QPOS_HINGE0:].reshape(2, constants.N_LEG_JOINTS)
+    l_mtu, _ = muscle.mtu_length_and_arms(joints.to_paper_angles(q), mp)
+    l_ce = _ce_backward_euler(s.muscle.act, s.muscle.l_ce, l_mtu, mp, env.cfg.muscle,
+                              env.cfg.dt)
+    l_ce = jnp.where(s2.alive > 0.5, l_ce, s2.muscle.l_ce)
+    return s2.replace(muscle=s2.muscle.replace(l_ce=l_ce)), out
 
 
 # ---------------------------------------------------------------------------
@@ -177,12 +250,15 @@ def param_scale(env: sim.Env, x0: np.ndarray) -> np.ndarray:
 
 
 def smooth_config(cfg: sim.SimConfig, width: float) -> sim.SimConfig:
-    """Smooth variant of ``cfg`` for one dimensionless width (0 = exact law).
+    """Smooth variant of ``cfg`` for one width w [m/s] (0 = exact law).
 
-    rect_width = w (softplus of the reflex rectifications), stance_width =
-    1000 w [N] with the stance threshold raised by 4 stance widths (so that an
-    unloaded leg reads ~0.02 stance, not 0.5), contact.smooth_width = w [m/s]
-    (sliding direction; depth softplus over w * 1e-2 m).
+    contact.smooth_width = w (sliding direction v/sqrt(|v|^2 + w^2); depth
+    softplus over w * 1e-2 m), reflex.rect_width = 0.1 w (softplus of the
+    reflex rectifications), reflex.stance_width = 100 w [N] with the stance
+    threshold raised by 4 stance widths (an unloaded leg then reads ~0.02
+    stance, not 0.5). The sliding width sets the largest explicit friction
+    gain mu F_n / w: w ~ 0.1 m/s keeps dt times it below the stability limit
+    of a foot point, smaller widths leave the friction chatter of the exact law.
     """
     if not (math.isfinite(width) and width >= 0):
         raise ValueError(f"width must be >= 0 and finite, got {width}")
@@ -190,7 +266,7 @@ def smooth_config(cfg: sim.SimConfig, width: float) -> sim.SimConfig:
         return cfg
     w_n = STANCE_WIDTH_PER_UNIT * width
     return sim.with_options(cfg, **{
-        "reflex.rect_width": float(width),
+        "reflex.rect_width": float(RECT_WIDTH_PER_UNIT * width),
         "reflex.stance_width": float(w_n),
         "reflex.stance_threshold": float(cfg.reflex.stance_threshold
                                          + STANCE_THRESHOLD_WIDTHS * w_n),
@@ -273,7 +349,7 @@ def horizon_outcomes(env: sim.Env, x: Array, phys: sim.PhysParams, s0: sim.SimSt
 
     def body(carry, _):
         s, acc = carry
-        s2, out = sim.step(env_t, pvec, phys_t, s)
+        s2, out = step(env_t, pvec, phys_t, s, opts.implicit_muscle)
         y = (s2.data.subtree_com[trunk, 1] - y_ref) / opts.lat_temp  # COM of step start
         acc = _Acc(
             energy=acc.energy + dt * out.power * s2.alive,
@@ -406,8 +482,8 @@ def compare(ad: np.ndarray, fd: np.ndarray, scale: np.ndarray, y: np.ndarray,
 # warm-up rollout with a per-step trace
 # ---------------------------------------------------------------------------
 def trace_steps(env: sim.Env, pvec: Array, phys: sim.PhysParams, s: sim.SimState,
-                n_steps: int) -> tuple[sim.SimState, dict]:
-    """``n_steps`` of ``sim.step`` (lax.scan) recording what the stride and
+                n_steps: int, implicit_muscle: bool = False) -> tuple[sim.SimState, dict]:
+    """``n_steps`` of :func:`step` (lax.scan) recording what the stride and
     window searches need.
 
     Returns:
@@ -416,7 +492,7 @@ def trace_steps(env: sim.Env, pvec: Array, phys: sim.PhysParams, s: sim.SimState
       flags, foot loaded), alive (n,).
     """
     def body(s, _):
-        s2, out = sim.step(env, pvec, phys, s)
+        s2, out = step(env, pvec, phys, s, implicit_muscle)
         fz = out.grf[:, 2]
         mode = jnp.concatenate([
             s2.contact.stick.reshape(-1), s2.reflex.stance_prev, s2.reflex.ds,
@@ -453,11 +529,13 @@ def stride_time(fz: np.ndarray, dt: float, min_swing: float = 0.1,
 def find_window(mode: np.ndarray, alive: np.ndarray, start: int, length: int,
                 stride: int) -> int | None:
     """First index k >= start (k on a ``stride`` grid) such that the mode
-    signature is constant over steps [k, k + length] and the walker is alive."""
+    signature is constant over steps [k - 1, k + length] (no switch in the
+    first step either) and the walker is alive."""
     n = len(mode)
     change = np.any(mode[1:] != mode[:-1], axis=1)  # change[k]: between k and k+1
     for k in range(start, n - length, stride):
-        if not np.any(change[k:k + length]) and np.all(alive[k:k + length + 1] > 0.5):
+        if not np.any(change[max(k - 1, 0):k + length]) and np.all(
+                alive[k:k + length + 1] > 0.5):
             return k
     return None
 
@@ -465,39 +543,62 @@ def find_window(mode: np.ndarray, alive: np.ndarray, start: int, length: int,
 # ---------------------------------------------------------------------------
 # driver (entry point of the CLI; jits here)
 # ---------------------------------------------------------------------------
-class _Walker:
-    """Jitted pieces for one config: init, traced chunks, outcomes, Jacobian, FD."""
+def variant(cfg: sim.SimConfig, width: float, opts: OutcomeOptions = OutcomeOptions()
+            ) -> tuple[sim.SimConfig, OutcomeOptions]:
+    """Model variant of a smoothing width: (smooth_config(cfg, width), opts with
+    the implicit CE update on for width > 0); width 0 = the simulator as is."""
+    return smooth_config(cfg, width), opts.replace(implicit_muscle=width > 0)
 
-    def __init__(self, cfg: sim.SimConfig, vec: np.ndarray, chunk: int):
+
+class _Walker:
+    """Jitted pieces for one model variant: init, traced chunks, Jacobian, FD.
+
+    Args:
+      cfg: simulation config. vec: (48,) control parameters. chunk: steps per
+      traced chunk. opts: rollout/outcome options (``implicit_muscle`` applies
+      to the traced rollouts too).
+    """
+
+    def __init__(self, cfg: sim.SimConfig, vec: np.ndarray, chunk: int,
+                 opts: OutcomeOptions = OutcomeOptions()):
         self.env = sim.make_env(cfg)
         dtype = jnp.result_type(float)
         self.phys = sim.default_phys(dtype)
         self.pvec = jnp.asarray(vec, dtype)
         self.x0 = np.asarray(pack(self.env, self.pvec, self.phys), np.float64)
         self.chunk = chunk
+        self.opts = opts
         env, pv, ph = self.env, self.pvec, self.phys
         self._init = jax.jit(lambda: sim.init_state(env, pv, ph))
-        self._chunk = jax.jit(lambda s: trace_steps(env, pv, ph, s, chunk))
+        self._chunk = jax.jit(lambda s: trace_steps(env, pv, ph, s, chunk,
+                                                    opts.implicit_muscle))
         self._cache = {}
 
-    def rollout(self, n_chunks: int, keep_states: bool = False):
-        """Trace n_chunks chunks from the initial state; returns (state, trace,
-        states at chunk boundaries or None)."""
+    def rollout(self, n_chunks: int, keep: tuple[int, ...] | None = None):
+        """Trace ``n_chunks`` chunks from the initial state.
+
+        Returns:
+          (final state, trace dict (see :func:`trace_steps`), {chunk index:
+          state at that chunk boundary} for the indices in ``keep``).
+        """
         s = self._init()
-        traces, states = [], [s] if keep_states else None
-        for _ in range(n_chunks):
+        traces, states = [], {}
+        want = set(keep or ())
+        if 0 in want:
+            states[0] = s
+        for c in range(n_chunks):
             s, tr = self._chunk(s)
             traces.append(jax.device_get(tr))
-            if keep_states:
-                states.append(s)
+            if c + 1 in want:
+                states[c + 1] = s
         trace = {k: np.concatenate([t[k] for t in traces]) for k in traces[0]} if traces \
             else {"fz": np.zeros((0, 2)), "mode": np.zeros((0, 14)), "alive": np.zeros(0)}
         return s, trace, states
 
-    def jac_fn(self, n_steps, mode, block, opts, from_init):
-        key = ("jac", n_steps, mode, block, opts, from_init)
+    def jac_fn(self, n_steps, mode, block, from_init):
+        key = ("jac", n_steps, mode, block, from_init)
         if key not in self._cache:
-            env, ph = self.env, self.phys
+            env, ph, opts = self.env, self.phys, self.opts
 
             def f(x, s0):
                 return jacobian(env, x, ph, None if from_init else s0, n_steps, mode,
@@ -505,10 +606,10 @@ class _Walker:
             self._cache[key] = jax.jit(f)
         return self._cache[key]
 
-    def batch_fn(self, n_steps, opts, from_init):
-        key = ("batch", n_steps, opts, from_init)
+    def batch_fn(self, n_steps, from_init):
+        key = ("batch", n_steps, from_init)
         if key not in self._cache:
-            env, ph = self.env, self.phys
+            env, ph, opts = self.env, self.phys, self.opts
 
             def f(xs, s0):
                 return jax.vmap(lambda x: horizon_outcomes(
@@ -518,24 +619,26 @@ class _Walker:
 
 
 def _fd_check(w: _Walker, s0, n_steps: int, rel_step: float, mode: str, block: int,
-              opts: OutcomeOptions, from_init: bool) -> dict:
-    """AD vs central FD on one horizon."""
+              from_init: bool) -> dict:
+    """AD (``mode``) vs central FD (relative step ``rel_step``) on one horizon."""
     names, _ = param_layout(w.env)
     scale = param_scale(w.env, w.x0)
     h = rel_step * scale
     t0 = time.time()
-    jac, y, aux = w.jac_fn(n_steps, mode, block, opts, from_init)(jnp.asarray(w.x0), s0)
+    jac, y, aux = w.jac_fn(n_steps, mode, block, from_init)(jnp.asarray(w.x0), s0)
     jac, y = np.asarray(jac, np.float64), np.asarray(y, np.float64)
     t_ad = time.time() - t0
     t0 = time.time()
     pts = jnp.asarray(fd_points(w.x0, h))
-    y_pts = np.asarray(w.batch_fn(n_steps, opts, from_init)(pts, s0), np.float64)
+    y_pts = np.asarray(w.batch_fn(n_steps, from_init)(pts, s0), np.float64)
     t_fd = time.time() - t0
     fd = fd_jacobian(y_pts, h)
     res = compare(jac, fd, scale, y, names, kinks(y, y_pts, h, scale))
     return {"n_steps": n_steps, "duration_s": n_steps * w.env.cfg.dt,
             "rel_step": rel_step, "alive_end": float(aux["alive"]),
+            "implicit_muscle": w.opts.implicit_muscle,
             "outcomes": dict(zip(OUTCOMES, map(float, y), strict=True)),
+            "max_abs_elasticity_ad": float(np.nanmax(np.abs(normalized(jac, w.x0, y)))),
             "errors": res, "wall_ad_s": t_ad, "wall_fd_s": t_fd}
 
 
@@ -565,7 +668,7 @@ def plot(path, names, x, y, jac, top: int = 10, title: str = "") -> None:
     norm = normalized(jac, x, y)
     fig, axes = plt.subplots(1, len(OUTCOMES), figsize=(4.2 * len(OUTCOMES), 4.8))
     for j, (o, ax) in enumerate(zip(OUTCOMES, axes, strict=True)):
-        v = np.nan_to_num(norm[j])
+        v = np.nan_to_num(norm[j], nan=0.0, posinf=0.0, neginf=0.0)
         idx = np.argsort(-np.abs(v))[:top][::-1]
         ax.barh(range(len(idx)), v[idx], color=["C3" if v[i] < 0 else "C0" for i in idx])
         ax.set_yticks(range(len(idx)))
@@ -582,17 +685,20 @@ def plot(path, names, x, y, jac, top: int = 10, title: str = "") -> None:
 
 def top_params(names, jac, x, y, k: int = 3) -> dict:
     """The k parameters with the largest |normalized| sensitivity per outcome."""
-    norm = np.nan_to_num(normalized(jac, x, y))
+    norm = np.nan_to_num(normalized(jac, x, y), nan=0.0, posinf=0.0, neginf=0.0)
     return {o: [(names[i], float(norm[j, i])) for i in np.argsort(-np.abs(norm[j]))[:k]]
             for j, o in enumerate(OUTCOMES)}
 
 
+DEFAULT_WIDTH = 0.1  # smoothing width of the CLI [m/s]: finite, FD-consistent Jacobians
+
+
 def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
-        width: float = 0.0, cfg: sim.SimConfig | None = None, mode: str = "rev",
+        width: float = DEFAULT_WIDTH, cfg: sim.SimConfig | None = None, mode: str = "rev",
         block: int | None = None, fd_check: bool = False,
-        fd_widths: tuple[float, ...] = (0.0, 0.003, 0.01),
+        fd_widths: tuple[float, ...] = (0.0, 0.03, 0.1),
         fd_window: float = 0.04, fd_horizon: float | None = None,
-        fd_rel_step: float = 1e-6, fd_rel_step_long: float = 1e-4,
+        fd_rel_step: float = 1e-6, fd_rel_step_long: float = 1e-5,
         opts: OutcomeOptions = OutcomeOptions(), log=print) -> dict:
     """Sensitivity study: warm-up, stride time, Jacobian, CSV/PNG, FD check.
 
@@ -602,14 +708,14 @@ def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
         sensitivity.json, fd_check.json).
       strides: horizon in strides (1-3 recommended).
       warmup: warm-up duration before the horizon [s] (0: start at init).
-      width: smoothing width of :func:`smooth_config` (0 = exact law).
+      width: model variant of :func:`variant` (0 = the exact simulator).
       cfg: base simulation config.
       mode: "rev" or "fwd" (see :func:`jacobian`).
       block: checkpoint block in steps (None: ~sqrt(n); 0: no checkpointing).
       fd_check: also compare against central finite differences; the caller
         must have enabled float64 before building anything.
-      fd_widths: smoothing widths of the FD table on the horizon.
-      fd_window: length of the switch-free window checked at width 0 [s].
+      fd_widths: widths of the FD table on the horizon.
+      fd_window: length of the switch-free window checked with the exact law [s].
       fd_horizon: horizon of the width table [s] (None: the full horizon).
       fd_rel_step, fd_rel_step_long: FD steps relative to the parameter scale
         for the window and the width table.
@@ -626,35 +732,39 @@ def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
         raise ValueError("fd_check needs float64: enable jax_enable_x64 before building")
     vec = params_lib.validate(vec)
     base_cfg = cfg or sim.SimConfig()
-    cfg = smooth_config(base_cfg, width)
+    cfg_w, opts_w = variant(base_cfg, width, opts)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    dt = cfg.dt
+    dt = base_cfg.dt
     chunk = max(1, int(round(0.01 / dt)))  # 10 ms chunks
-    n_warm_chunks = int(round(warmup / (chunk * dt)))
-    w = _Walker(cfg, vec, chunk)
+    n_warm = int(round(warmup / (chunk * dt)))  # warm-up chunks
+    n_meas = n_warm + int(round(2.5 / (chunk * dt)))  # stride measurement
+    w = _Walker(cfg_w, vec, chunk, opts_w)
     names, groups = param_layout(w.env)
 
-    # ---- warm-up (and stride time from it)
+    # ---- warm-up, and the stride time from the warm-up plus 2.5 s more
     t0 = time.time()
-    s_w, tr_w, _ = w.rollout(n_warm_chunks)
-    t_stride = stride_time(tr_w["fz"], dt, cfg.steady.min_swing_time,
-                           cfg.steady.contact_threshold) if n_warm_chunks else None
-    stride_src = "measured in the warm-up" if t_stride else "default"
+    _, tr, kept = w.rollout(n_meas, keep=(n_warm,))
+    s_w = kept[n_warm]
+    t_stride = stride_time(tr["fz"], dt, base_cfg.steady.min_swing_time,
+                           base_cfg.steady.contact_threshold)
+    stride_src = "measured (warm-up + 2.5 s)" if t_stride else "default"
     t_stride = t_stride or DEFAULT_STRIDE_S
     n_h = max(1, int(round(strides * t_stride / dt)))
-    warm_alive = float(tr_w["alive"][-1]) if n_warm_chunks else 1.0
-    log(f"warm-up {n_warm_chunks * chunk * dt:.2f} s ({time.time() - t0:.1f} s wall), "
-        f"stride {t_stride:.3f} s ({stride_src}), horizon {n_h} steps")
+    alive = tr["alive"]
+    warm_alive = float(alive[n_warm * chunk - 1]) if n_warm else 1.0
+    log(f"warm-up {n_warm * chunk * dt:.2f} s ({time.time() - t0:.1f} s wall), stride "
+        f"{t_stride:.3f} s ({stride_src}), horizon {n_h} steps, width {width:g}"
+        f"{' (implicit CE update)' if opts_w.implicit_muscle else ''}")
     if warm_alive < 0.5:
-        raise ValueError(f"the walker fell during the {warmup} s warm-up; "
+        raise ValueError(f"the walker fell during the {warmup:g} s warm-up; "
                          "shorten --warmup or use walking parameters")
-    from_init = n_warm_chunks == 0
+    from_init = n_warm == 0
     blk = auto_block(n_h) if block is None else block
 
     # ---- Jacobian on the horizon
     t0 = time.time()
-    jac, y, aux = w.jac_fn(n_h, mode, blk, opts, from_init)(jnp.asarray(w.x0), s_w)
+    jac, y, aux = w.jac_fn(n_h, mode, blk, from_init)(jnp.asarray(w.x0), s_w)
     jac, y = np.asarray(jac, np.float64), np.asarray(y, np.float64)
     wall_jac = time.time() - t0
     log(f"Jacobian ({mode}, block {blk}) in {wall_jac:.1f} s (compile included); "
@@ -667,30 +777,33 @@ def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
         "outcomes": dict(zip(OUTCOMES, map(float, y), strict=True)),
         "units": OUTCOME_UNITS,
         "stride_s": t_stride, "stride_source": stride_src,
-        "horizon_steps": n_h, "horizon_s": n_h * dt, "warmup_s": n_warm_chunks * chunk * dt,
-        "width": width, "mode": mode, "block": blk, "dtype": str(jnp.result_type(float)),
+        "horizon_steps": n_h, "horizon_s": n_h * dt, "warmup_s": n_warm * chunk * dt,
+        "width": width, "implicit_muscle": opts_w.implicit_muscle, "mode": mode,
+        "block": blk, "dtype": str(jnp.result_type(float)),
         "alive_end": float(aux["alive"]), "energy_J": float(aux["energy_J"]),
         "distance_m": float(aux["distance_m"]), "wall_jacobian_s": wall_jac,
         "all_finite": bool(np.all(np.isfinite(jac))),
+        "n_nonfinite": int(np.sum(~np.isfinite(jac))),
         "top3": top_params(names, jac, w.x0, y, 3),
         "n_params": len(names),
     }
     if not summary["all_finite"]:
-        log("warning: non-finite derivatives in the Jacobian")
+        log(f"warning: {summary['n_nonfinite']} non-finite derivatives (the exact law's "
+            "linearization overflows over long horizons; use --width > 0)")
     if summary["alive_end"] < 0.5:
         log("warning: the walker fell inside the horizon (state frozen after the fall)")
 
     if fd_check:
-        summary["fd_check"] = _run_fd(w, base_cfg, vec, chunk, n_warm_chunks, n_h,
-                                      from_init, mode, blk, opts, fd_widths, fd_window,
-                                      fd_horizon, fd_rel_step, fd_rel_step_long, log)
+        summary["fd_check"] = _run_fd(w, base_cfg, vec, chunk, n_warm, n_h, tr, from_init,
+                                      mode, blk, opts, fd_widths, fd_window, fd_horizon,
+                                      fd_rel_step, fd_rel_step_long, log)
         (out_dir / "fd_check.json").write_text(json.dumps(summary["fd_check"], indent=1))
     (out_dir / "sensitivity.json").write_text(json.dumps(summary, indent=1))
     return summary
 
 
-def _run_fd(w0: _Walker, base_cfg, vec, chunk, n_warm_chunks, n_h, from_init, mode, blk,
-            opts, widths, window_s, horizon_s, rel_step, rel_step_long, log) -> dict:
+def _run_fd(w_main: _Walker, base_cfg, vec, chunk, n_warm, n_h, tr_main, from_init, mode,
+            blk, opts, widths, window_s, horizon_s, rel_step, rel_step_long, log) -> dict:
     dt = base_cfg.dt
     res = {"definition": (
         "relative error per parameter |e_ad - e_fd| / max(|e_fd|, 1e-3 max|e_fd|) "
@@ -698,50 +811,58 @@ def _run_fd(w0: _Walker, base_cfg, vec, chunk, n_warm_chunks, n_h, from_init, mo
         "bound range for a zero control parameter); max/median over the parameters "
         "whose |e| exceeds that floor and where the outcome is differentiable; "
         "kink_params: parameters whose one-sided differences disagree by > 1% "
-        "(a kink at this point, e.g. a prestimulation on the 0.01 clip), with "
-        "their errors, and max_rel_incl_kinks"),
-        "float64": bool(jax.config.jax_enable_x64)}
+        "(no derivative at this point, e.g. a prestimulation on the 0.01 clip, or "
+        "a jump crossed by the FD step), with their errors; max_rel_incl_kinks "
+        "includes them"),
+        "float64": bool(jax.config.jax_enable_x64),
+        "width_mapping": (
+            "width w [m/s]: contact.smooth_width = w, reflex.rect_width = 0.1 w, "
+            "reflex.stance_width = 100 w N with the stance threshold raised by 400 w N, "
+            "and the linearly implicit CE-length update; w = 0 is the exact simulator")}
 
-    # ---- (a) exact law on a switch-free window of the horizon
-    w_exact = w0 if w0.env.cfg == base_cfg else _Walker(base_cfg, vec, chunk)
+    def walker(width):
+        cfg_w, opts_w = variant(base_cfg, width, opts)
+        if w_main.env.cfg == cfg_w and w_main.opts == opts_w:
+            return w_main
+        return _Walker(cfg_w, vec, chunk, opts_w)
+
+    # ---- (a) exact law on a switch-free window inside the horizon
+    w0 = walker(0.0)
     n_win = max(1, int(round(window_s / dt)))
-    _, tr, states = w_exact.rollout(n_warm_chunks + int(math.ceil(n_h / chunk)),
-                                    keep_states=True)
-    k0 = find_window(tr["mode"], tr["alive"], n_warm_chunks * chunk, n_win, chunk)
+    n_chunks = n_warm + int(math.ceil(n_h / chunk))
+    _, tr, _ = w0.rollout(n_chunks)
+    k0 = find_window(tr["mode"], tr["alive"], n_warm * chunk, n_win, chunk)
     note = "mode signature (stick flags, delayed stance, DS, foot loaded) constant"
-    if k0 is None:  # fall back to the warm-up and then to the horizon start
+    if k0 is None:
         k0 = find_window(tr["mode"], tr["alive"], chunk, n_win, chunk)
     if k0 is None:
-        k0, note = n_warm_chunks * chunk, "no switch-free window found; horizon start"
+        k0, note = n_warm * chunk, "no switch-free window found; horizon start"
+    _, _, kept = w0.rollout(k0 // chunk, keep=(k0 // chunk,))
     m = tr["mode"][k0]
-    log(f"FD window at t = {k0 * dt:.3f} s, {n_win} steps; {note}")
-    win = _fd_check(w_exact, states[k0 // chunk], n_win, rel_step, mode, 0, opts,
-                    from_init and k0 == 0)
+    log(f"FD window at t = {k0 * dt:.3f} s, {n_win} steps, exact law; {note}")
+    win = _fd_check(w0, kept[k0 // chunk], n_win, rel_step, mode, 0, from_init and k0 == 0)
     win.update({"t_start_s": k0 * dt, "width": 0.0, "selection": note,
                 "stick_points": int(m[:8].sum()), "stance": m[8:10].tolist(),
                 "double_support": m[10:12].tolist(), "feet_loaded": m[12:14].tolist()})
     res["window_exact"] = win
     for o, e in win["errors"].items():
-        log(f"  window {o:14s} max {e['max_rel']:.2e}  median {e['median_rel']:.2e}")
+        log(f"  window {o:14s} max {e['max_rel']:.2e}  median {e['median_rel']:.2e}  "
+            f"kinks {list(e['kink_params'])}")
 
     # ---- (b) width table on the horizon
     n_t = n_h if horizon_s is None else max(1, int(round(horizon_s / dt)))
     table = []
     for wd in widths:
-        cfg_w = smooth_config(base_cfg, wd)
-        ww = w0 if w0.env.cfg == cfg_w else _Walker(cfg_w, vec, chunk)
-        s_w, tr_w, _ = ww.rollout(n_warm_chunks)
-        if n_warm_chunks and tr_w["alive"][-1] < 0.5:
+        ww = walker(wd)
+        _, tr_w, kept = ww.rollout(n_warm, keep=(n_warm,))
+        if n_warm and tr_w["alive"][-1] < 0.5:
             table.append({"width": wd, "error": "fell during the warm-up"})
             continue
-        r = _fd_check(ww, s_w, n_t, rel_step_long, mode, blk, opts, from_init)
+        r = _fd_check(ww, kept[n_warm], n_t, rel_step_long, mode, blk, from_init)
         r["width"] = wd
         table.append(r)
-        log(f"  width {wd:g}: " + ", ".join(
-            f"{o} {e['max_rel']:.1e}/{e['median_rel']:.1e}" for o, e in r["errors"].items())
-            + " (max/median)")
+        log(f"  width {wd:g} ({n_t} steps): " + ", ".join(
+            f"{o} {e['max_rel_incl_kinks']:.1e}/{e['median_rel']:.1e}"
+            for o, e in r["errors"].items()) + " (max incl. kinks / median)")
     res["width_table"] = table
-    res["width_mapping"] = (
-        "reflex.rect_width = w, reflex.stance_width = 1000 w N (threshold +4000 w N), "
-        "contact.smooth_width = w m/s")
     return res
