@@ -89,7 +89,8 @@ def main(argv=None):
     w = sensitivity._Walker(cfg, vec0, chunk=20, opts=ropts)
     n_chunks = int(round((args.warmup + 1.5) / (20 * dt)))
     _, tr, _ = w.rollout(n_chunks)
-    t_stride = sensitivity.stride_time(tr["fz"], dt) or sensitivity.DEFAULT_STRIDE_S
+    t_stride = (sensitivity.stride_time(tr["fz"], dt, threshold=sensitivity.STRIDE_CONTACT_N)
+                or sensitivity.DEFAULT_STRIDE_S)
     n_h = int(round(args.strides * t_stride / dt))
     n_w = int(round(args.warmup / dt))
     n_half = max(1, int(round(0.5 * t_stride / dt)))

@@ -25,23 +25,25 @@ Outcomes (smooth per-step accumulators over the horizon of n steps; COM from
 
 The warm-up state is a constant of the derivative (the sensitivity of the
 horizon, not of the warm-up), so the initial-condition parameters have zero
-derivatives unless ``warmup_steps == 0``, where the horizon starts from
+derivatives unless the warm-up is 0, where the horizon starts from
 ``sim.init_state`` inside the differentiated function.
 
-Over a stride the exact derivative is not just uninformative but explodes:
-two explicitly integrated stiff pieces chatter in the forward run (bounded
-by saturation) while their linearization grows by ~10-50x per step, which
-overflows float32 within ~100 steps of such an episode:
+Over a stride the exact derivative is not just uninformative but explodes
+(float32 overflows, float64 reaches elasticities of 1e90): two explicitly
+integrated stiff pieces chatter in the forward run, bounded only by
+saturation, while their linearization grows by 10-50x per step:
 
-* the CE length of a muscle at minimal activation in the eccentric f_v
-  branch (swing-leg GAS: dt dv_ce/dl_ce ~ -50), and
-* a slowly sliding contact point (friction gain mu F_n / |v_t| at 1-2 cm/s).
+* the CE length of a muscle at minimal activation (swing-leg GAS in the
+  eccentric f_v branch, dt dv_ce/dl_ce ~ -50; swing HFL jumping between the
+  v clips), and
+* a slowly sliding contact point (friction gain mu F_n / |v_t| at 1-3 cm/s).
 
 :func:`variant` maps one width w [m/s] to a stabilized, smooth model:
-``smooth_config`` (sliding direction regularized over w, softplus
-rectifications, sigmoid stance switch) plus an implicit CE-length
-update (backward Euler, :func:`step`). w = 0 is the exact simulator; w = 0.1 m/s (the CLI
-default) gives bounded adjoints over a stride and FD-consistent Jacobians.
+:func:`smooth_config` (sliding direction regularized over w, softplus
+rectifications, sigmoid stance switch) plus a backward-Euler CE-length
+update (:func:`step`). w = 0 is the exact simulator; w = 0.1 m/s (the CLI
+default) keeps the adjoint bounded over a stride and the Jacobian consistent
+with float64 finite differences (``reflex-mjx sensitivity --fd-check``).
 
 Entry point for the CLI: :func:`run` (jits, writes the CSV, plot and the
 finite-difference check). Everything else is a pure function.
@@ -70,6 +72,7 @@ OUTCOMES = ("speed", "cot", "peak_grf", "lat_excursion", "cost")
 OUTCOME_UNITS = {"speed": "m/s", "cot": "J/(kg m)", "peak_grf": "N",
                  "lat_excursion": "m", "cost": "1"}
 DEFAULT_STRIDE_S = 1.1  # stride time used when none can be measured [s]
+STRIDE_CONTACT_N = 10.0  # foot load that counts as contact for the stride time [N]
 PHYS_FIELDS = ("f_max", "l_opt", "l_slack")
 STANCE_WIDTH_PER_UNIT = 100.0  # stance-switch width [N] per smoothing width [m/s]
 RECT_WIDTH_PER_UNIT = 0.1  # rectification width per smoothing width
@@ -481,22 +484,44 @@ def compare(ad: np.ndarray, fd: np.ndarray, scale: np.ndarray, y: np.ndarray,
 # ---------------------------------------------------------------------------
 # warm-up rollout with a per-step trace
 # ---------------------------------------------------------------------------
+N_MODE = 14 + 2 * 2 * constants.N_MUSCLES_PER_LEG  # columns of the mode signature
+
+
+def _muscle_modes(env: sim.Env, phys: sim.PhysParams, s: sim.SimState, stim: Array
+                  ) -> Array:
+    """(2, 9) integer-valued code of the piecewise branch of each muscle at the
+    start of a step: f_v branch (concentric / eccentric / beyond N), v clip
+    low / high, tendon taut, PE and BE active; and (2, 9) stimulation clip."""
+    mp = phys.muscle
+    q = s.data.qpos[constants.QPOS_HINGE0:].reshape(2, constants.N_LEG_JOINTS)
+    l_mtu, _ = muscle.mtu_length_and_arms(joints.to_paper_angles(q), mp)
+    mo = muscle.mtu_state_derivative(s.muscle.act, s.muscle.l_ce, l_mtu, mp, env.cfg.muscle)
+    vn = mo.v_ce / (mp.v_max * mp.l_opt)
+    lo, hi = env.cfg.muscle.v_norm_clip
+    b = [(mo.f_v > 1.0), (mo.f_v > muscle.N_ECC), (vn <= lo), (vn >= hi), (mo.force > 0),
+         (mo.l_ce_norm > 1.0), (mo.l_ce_norm < 1.0 - muscle.W)]
+    code = sum(x.astype(vn.dtype) * 2.0**k for k, x in enumerate(b))
+    clip = (stim <= 0.01).astype(vn.dtype) + 2.0 * (stim >= 1.0)
+    return jnp.concatenate([code.reshape(-1), clip.reshape(-1)])
+
+
 def trace_steps(env: sim.Env, pvec: Array, phys: sim.PhysParams, s: sim.SimState,
                 n_steps: int, implicit_muscle: bool = False) -> tuple[sim.SimState, dict]:
     """``n_steps`` of :func:`step` (lax.scan) recording what the stride and
     window searches need.
 
     Returns:
-      (state, trace) with trace fz (n, 2) vertical GRF [N], mode (n, 14) the
-      hybrid mode signature (stick flags of the 8 points, delayed stance, DS
-      flags, foot loaded), alive (n,).
+      (state, trace) with trace fz (n, 2) vertical GRF [N]; mode (n, N_MODE)
+      the hybrid-mode signature of each step: stick flags of the 8 points,
+      delayed stance (2), DS flags (2), foot loaded (2), then per muscle the
+      branch code and the stimulation clip of :func:`_muscle_modes`; alive (n,).
     """
     def body(s, _):
         s2, out = step(env, pvec, phys, s, implicit_muscle)
         fz = out.grf[:, 2]
         mode = jnp.concatenate([
             s2.contact.stick.reshape(-1), s2.reflex.stance_prev, s2.reflex.ds,
-            (fz > 0).astype(fz.dtype)])
+            (fz > 0).astype(fz.dtype), _muscle_modes(env, phys, s, out.stim)])
         return s2, {"fz": fz, "mode": mode, "alive": s2.alive}
 
     return jax.lax.scan(body, s, None, length=n_steps)
@@ -592,7 +617,7 @@ class _Walker:
             if c + 1 in want:
                 states[c + 1] = s
         trace = {k: np.concatenate([t[k] for t in traces]) for k in traces[0]} if traces \
-            else {"fz": np.zeros((0, 2)), "mode": np.zeros((0, 14)), "alive": np.zeros(0)}
+            else {"fz": np.zeros((0, 2)), "mode": np.zeros((0, N_MODE)), "alive": np.zeros(0)}
         return s, trace, states
 
     def jac_fn(self, n_steps, mode, block, from_init):
@@ -746,8 +771,9 @@ def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
     t0 = time.time()
     _, tr, kept = w.rollout(n_meas, keep=(n_warm,))
     s_w = kept[n_warm]
+    # 10 N contact threshold: the smoothed depth leaves a ~0 N load on airborne feet
     t_stride = stride_time(tr["fz"], dt, base_cfg.steady.min_swing_time,
-                           base_cfg.steady.contact_threshold)
+                           max(base_cfg.steady.contact_threshold, STRIDE_CONTACT_N))
     stride_src = "measured (warm-up + 2.5 s)" if t_stride else "default"
     t_stride = t_stride or DEFAULT_STRIDE_S
     n_h = max(1, int(round(strides * t_stride / dt)))
@@ -832,9 +858,15 @@ def _run_fd(w_main: _Walker, base_cfg, vec, chunk, n_warm, n_h, tr_main, from_in
     n_chunks = n_warm + int(math.ceil(n_h / chunk))
     _, tr, _ = w0.rollout(n_chunks)
     k0 = find_window(tr["mode"], tr["alive"], n_warm * chunk, n_win, chunk)
-    note = "mode signature (stick flags, delayed stance, DS, foot loaded) constant"
+    note = ("mode signature constant: stick flags, delayed stance, DS, foot loaded, "
+            "muscle branches (f_v branch, v clip, tendon taut, PE, BE), stimulation clip")
     if k0 is None:
         k0 = find_window(tr["mode"], tr["alive"], chunk, n_win, chunk)
+    for short in (n_win // 2, n_win // 4):  # fall back to a shorter window
+        if k0 is None and short >= 1:
+            k0 = find_window(tr["mode"], tr["alive"], chunk, short, chunk)
+            if k0 is not None:
+                n_win = short
     if k0 is None:
         k0, note = n_warm * chunk, "no switch-free window found; horizon start"
     _, _, kept = w0.rollout(k0 // chunk, keep=(k0 // chunk,))
@@ -843,7 +875,8 @@ def _run_fd(w_main: _Walker, base_cfg, vec, chunk, n_warm, n_h, tr_main, from_in
     win = _fd_check(w0, kept[k0 // chunk], n_win, rel_step, mode, 0, from_init and k0 == 0)
     win.update({"t_start_s": k0 * dt, "width": 0.0, "selection": note,
                 "stick_points": int(m[:8].sum()), "stance": m[8:10].tolist(),
-                "double_support": m[10:12].tolist(), "feet_loaded": m[12:14].tolist()})
+                "double_support": m[10:12].tolist(), "feet_loaded": m[12:14].tolist(),
+                "muscles_at_min_stim": int(np.sum(m[14 + 18:] == 1))})
     res["window_exact"] = win
     for o, e in win["errors"].items():
         log(f"  window {o:14s} max {e['max_rel']:.2e}  median {e['median_rel']:.2e}  "
