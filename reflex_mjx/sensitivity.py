@@ -467,15 +467,20 @@ def compare(ad: np.ndarray, fd: np.ndarray, scale: np.ndarray, y: np.ndarray,
         rel = np.where(np.isfinite(rel), rel, np.inf)
         keep = (np.abs(ef) >= ref) | (np.abs(ea) >= ref) | ~np.isfinite(ea)
         smooth = keep & ~kink[j]
-        r = rel[smooth]
+        r, r_all = rel[smooth], rel[keep]
         worst = int(np.argmax(np.where(smooth, rel, -1.0)))
+        worst_all = int(np.argmax(np.where(keep, rel, -1.0)))
         k_idx = np.flatnonzero(keep & kink[j])
         out[name] = {
             "max_rel": float(np.max(r)) if r.size else 0.0,
             "median_rel": float(np.median(r)) if r.size else 0.0,
             "n_params": int(r.size),
             "worst_param": names[worst] if r.size else None,
-            "max_rel_incl_kinks": float(np.max(rel[keep])) if keep.any() else 0.0,
+            "max_rel_incl_kinks": float(np.max(r_all)) if r_all.size else 0.0,
+            "median_rel_incl_kinks": float(np.median(r_all)) if r_all.size else 0.0,
+            "p90_rel_incl_kinks": float(np.percentile(r_all, 90)) if r_all.size else 0.0,
+            "n_params_incl_kinks": int(r_all.size),
+            "worst_param_incl_kinks": names[worst_all] if r_all.size else None,
             "kink_params": {names[i]: float(rel[i]) for i in k_idx},
         }
     return out
@@ -811,6 +816,8 @@ def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
         "all_finite": bool(np.all(np.isfinite(jac))),
         "n_nonfinite": int(np.sum(~np.isfinite(jac))),
         "top3": top_params(names, jac, w.x0, y, 3),
+        "top3_control": top_params(names[:len(w.env.table)], jac[:, :len(w.env.table)],
+                                   w.x0[:len(w.env.table)], y, 3),
         "n_params": len(names),
     }
     if not summary["all_finite"]:
@@ -894,8 +901,10 @@ def _run_fd(w_main: _Walker, base_cfg, vec, chunk, n_warm, n_h, tr_main, from_in
         r = _fd_check(ww, kept[n_warm], n_t, rel_step_long, mode, blk, from_init)
         r["width"] = wd
         table.append(r)
-        log(f"  width {wd:g} ({n_t} steps): " + ", ".join(
-            f"{o} {e['max_rel_incl_kinks']:.1e}/{e['median_rel']:.1e}"
-            for o, e in r["errors"].items()) + " (max incl. kinks / median)")
+        log(f"  width {wd:g} ({n_t} steps, max |elasticity| "
+            f"{r['max_abs_elasticity_ad']:.2g}): " + ", ".join(
+                f"{o} {e['median_rel_incl_kinks']:.1e}/{e['p90_rel_incl_kinks']:.1e}/"
+                f"{e['max_rel_incl_kinks']:.1e}" for o, e in r["errors"].items())
+            + " (median/p90/max over all parameters)")
     res["width_table"] = table
     return res

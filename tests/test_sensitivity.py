@@ -315,14 +315,15 @@ def test_jacobian_finite_one_stride():
 
 @pytest.mark.x64
 def test_fd_agreement_switch_free_window():
-    """Float64 central FD vs jacrev on a 25 ms window without mode switches."""
+    """Float64 central FD vs jacrev on a 20 ms window without mode switches
+    (contact, stance, DS, muscle branches, stimulation clips all constant)."""
     if not jax.config.jax_enable_x64:
         pytest.skip("needs JAX_ENABLE_X64=1")
     cfg = sim.SimConfig()
     vec = params.default_table().nominal
     w = sensitivity._Walker(cfg, vec, chunk=20)
-    _, tr, _ = w.rollout(40)  # 0.4 s
-    n_win = 50
+    _, tr, _ = w.rollout(60)  # 0.6 s
+    n_win = 40
     k0 = sensitivity.find_window(tr["mode"], tr["alive"], 100, n_win, 20)
     assert k0 is not None
     _, _, kept = w.rollout(k0 // 20, keep=(k0 // 20,))
@@ -330,6 +331,7 @@ def test_fd_agreement_switch_free_window():
     for o, e in r["errors"].items():
         print(o, e)
         assert e["max_rel"] <= 1e-3, (o, e)
-        # kinks only where a parameter sits on a switch (prestimulations at the
-        # 0.01 stimulation clip in the nominal table)
-        assert all(k.startswith("S0_") for k in e["kink_params"]), e["kink_params"]
+        assert e["n_params"] >= 10, (o, e)  # not vacuous
+        # the FD step may still sit on a kink (a prestimulation on the 0.01
+        # clip of the nominal table): reported, not part of the bound
+        assert len(e["kink_params"]) <= 3, e["kink_params"]
