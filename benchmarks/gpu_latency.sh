@@ -1,11 +1,23 @@
 #!/usr/bin/env bash
-# GPU per-step latency levers at population 64: scan unroll and XLA command buffers.
+# GPU levers at population 64 (per-step latency) and the throughput curve, one device call.
+# usage: bash benchmarks/gpu_latency.sh OUTDIR      (writes OUTDIR/gpu_levers.jsonl, gpu_curve.jsonl)
 set -u
 out=$1
 python3 -m pip install -q --no-index --no-deps --target /tmp/site .whl/*.whl 2>/dev/null
 export PYTHONPATH=/tmp/site:$PWD
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 b() { python3 -m reflex_mjx.cli bench --device gpu --batch 64 --duration 2 --repeats 3 "$@" \
-      2>&1 | grep '^{' ; }
-for u in 8 1; do echo "{\"lever\": \"unroll=$u\"}"; b --unroll $u; done >> "$out/gpu_latency.jsonl"
-XLA_FLAGS="--xla_gpu_enable_command_buffer=" b --unroll 1 | sed 's/^/{"lever":"no command buffers"}\n/' >> "$out/gpu_latency.jsonl"
-cat "$out/gpu_latency.jsonl"
+      2>&1 | grep '^{\|rror' ; }
+lev() { echo "== $1" >&2; shift; "$@" | sed "s/^{/{\"lever\": \"$LEVER\", /" >> "$out/gpu_levers.jsonl"; }
+LEVER="mjx pipeline (reference)"; lev "$LEVER" b --set pipeline=mjx
+LEVER="lean pipeline"; lev "$LEVER" b
+LEVER="lean, unroll 8"; lev "$LEVER" b --unroll 8
+CB="FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
+LEVER="lean, command buffers incl. WHILE"
+XLA_FLAGS="--xla_gpu_enable_command_buffer=$CB --xla_gpu_graph_min_graph_size=1" lev "$LEVER" b
+LEVER="lean, no command buffers"; XLA_FLAGS="--xla_gpu_enable_command_buffer=" lev "$LEVER" b
+cat "$out/gpu_levers.jsonl"
+python3 -m reflex_mjx.cli bench --device gpu --batch 1024 4096 16384 --duration 20 --repeats 1 \
+  2>&1 | grep '^{\|rror' > "$out/gpu_curve.jsonl"
+cat "$out/gpu_curve.jsonl"

@@ -26,6 +26,14 @@ def main(argv=None):
     ap.add_argument("--fall-measure", default="progress", choices=("time", "progress"),
                     help="fall-branch measure of the cost (progress = forward distance "
                          "at the target speed; time = the paper's t_walk)")
+    ap.add_argument("--robust", type=int, default=1,
+                    help="replicas per individual from perturbed initial conditions "
+                         "(cost = worst replica)")
+    ap.add_argument("--robust-noise", type=float, default=0.01,
+                    help="std of the replicas' initial-condition offsets (unit cube)")
+    ap.add_argument("--restart", default="ipop", choices=("none", "ipop"))
+    ap.add_argument("--runs", type=int, default=1,
+                    help="independent CMA-ES runs advanced together (needs --restart none)")
     ap.add_argument("--max-wall-s", type=float, default=None,
                     help="stop all stages (checkpointed) after this much wall time")
     ap.add_argument("--cpu-devices", type=int, default=0,
@@ -45,7 +53,9 @@ def main(argv=None):
         run_dir = os.path.join(args.out, f"stage{k}_{dur}s")
         cfg = optimize.OptimizeConfig(popsize=args.popsize, generations=int(gens),
                                       sigma=args.sigma, seed=args.seed + k,
-                                      duration=float(dur),
+                                      duration=float(dur), robust=args.robust,
+                                      robust_noise=args.robust_noise,
+                                      restart=args.restart, n_runs=args.runs,
                                       sim_options=(("cost.fall_measure",
                                                     args.fall_measure),),
                                       max_wall_s=None if args.max_wall_s is None else

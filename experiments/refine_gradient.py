@@ -16,6 +16,10 @@ initial-condition parameters are not optimized. Updates act on the unit cube
 of the parameter bounds (params.to_unit), clipped to [0, 1].
 
 optax: adam + clip_by_global_norm + apply_if_finite (mjx_guide section 12).
+The start states get a fresh small qvel perturbation at every step (gradient
+averaged over nearby states, mjx_guide section 12), and an update whose
+gradient norm exceeds --max-grad-ratio times the first one is skipped (an
+exploding episode of the remaining hard switches).
 At the end the start and the refined parameters are simulated for
 --eval-duration seconds with ``sim.evaluate`` (exact model, one vmapped call)
 and both summaries are reported: did the CoT at ~1.3 m/s go down, does the
@@ -50,7 +54,8 @@ def main(argv=None):
                     "assets/params/walk_1p3.toml if present, else the nominal table)")
     ap.add_argument("--out", default="results/refine")
     ap.add_argument("--steps", type=int, default=6, help="optax steps")
-    ap.add_argument("--lr", type=float, default=3e-3, help="adam step in unit-cube units")
+    ap.add_argument("--lr", type=float, default=3e-4, help="adam step in unit-cube units "
+                    "(3e-3 already breaks the shipped gait in one step)")
     ap.add_argument("--clip", type=float, default=1.0, help="clip_by_global_norm")
     ap.add_argument("--warmup", type=float, default=1.0, help="warm-up before the starts [s]")
     ap.add_argument("--strides", type=float, default=1.0, help="horizon per start [strides]")
@@ -60,6 +65,13 @@ def main(argv=None):
                          "exact simulator, whose stride-long gradients overflow)")
     ap.add_argument("--groups", default="sagittal,lateral", help="optimized groups")
     ap.add_argument("--w-fall", type=float, default=100.0, help="trunk-drop weight [1/m]")
+    ap.add_argument("--max-grad-ratio", type=float, default=100.0,
+                    help="skip an update whose gradient norm exceeds this multiple of the "
+                         "first one (an exploding episode)")
+    ap.add_argument("--state-noise", type=float, default=0.01,
+                    help="std of a fresh qvel perturbation of the start states per step "
+                         "[m/s, rad/s] (averages gradients over nearby states)")
+    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--eval-duration", type=float, default=20.0,
                     help="forward re-check duration [s]")
     args = ap.parse_args(argv)
@@ -133,7 +145,14 @@ def main(argv=None):
         js, parts = jax.vmap(one)(starts)
         return jnp.mean(js), jax.tree.map(jnp.mean, parts)
 
-    warm = jax.jit(lambda z: starts_of(pvec_of(z)))
+    def perturbed_starts(z, key):
+        st = starts_of(pvec_of(z))
+        qv = st.data.qvel
+        qv = qv + args.state_noise * jax.random.normal(key, qv.shape, qv.dtype)
+        return st.replace(data=st.data.replace(qvel=qv))
+
+    warm = jax.jit(perturbed_starts)
+    key = jax.random.PRNGKey(args.seed)
     vg = jax.jit(jax.value_and_grad(objective, has_aux=True))
     opt = optax.apply_if_finite(
         optax.chain(optax.clip_by_global_norm(args.clip), optax.adam(args.lr)),
@@ -145,7 +164,8 @@ def main(argv=None):
     t_opt = time.time()
     for it in range(args.steps + 1):  # the last evaluation only scores the final z
         t0 = time.time()
-        starts = warm(z)
+        key, sub = jax.random.split(key)
+        starts = warm(z, sub)
         (j, parts), g = vg(z, starts)
         j = float(j)
         gn = float(jnp.linalg.norm(g))
@@ -155,21 +175,30 @@ def main(argv=None):
                "grad_norm": gn, "finite": bool(np.isfinite(j) and np.isfinite(gn)),
                "wall_s": time.time() - t0}
         history.append(rec)
+        skip = gn > args.max_grad_ratio * history[0]["grad_norm"] and it < args.steps
         print(f"step {it:3d}: J {j:8.4f}  CoT {rec['cot']:.4f}  v {rec['speed']:.3f} m/s  "
               f"drop {rec['trunk_drop'] * 1e3:.2f} mm  alive {rec['alive']:.2f}  "
-              f"|g| {gn:.3g}  ({rec['wall_s']:.1f} s)", flush=True)
+              f"|g| {gn:.3g}{' (skipped)' if skip else ''}  ({rec['wall_s']:.1f} s)",
+              flush=True)
         if rec["finite"] and rec["alive"] > 0.99 and (best is None or j < best[0]):
             best = (j, z, rec)
         if it == args.steps:
             break
+        if skip:  # keep z; the next step sees freshly perturbed start states
+            rec["skipped"] = True
+            continue
         upd, ostate = opt.update(g, ostate, z)
         z = jnp.clip(optax.apply_updates(z, upd), 0.0, 1.0)
     t_opt = time.time() - t_opt
     if best is None:
         best = (history[0]["J"], jnp.clip(jnp.asarray(params.to_unit(vec0, table)), 0, 1),
                 history[0])
-    vec_best = np.asarray(params.validate(np.clip(np.asarray(pvec_of(best[1]), np.float64),
-                                                  table.lo, table.hi), table))
+    if best[2]["step"] == 0:
+        vec_best = np.asarray(vec0, np.float64)  # no improvement: exactly the start
+    else:  # float64 map of the unit-cube point (free parameters only)
+        z64 = np.asarray(best[1], np.float64)
+        vec_best = np.where(np.asarray(mask), table.lo + (table.hi - table.lo) * z64, vec0)
+        vec_best = params.validate(np.clip(vec_best, table.lo, table.hi), table)
 
     # ---- forward re-check of start and refined parameters (exact model)
     t0 = time.time()
@@ -197,6 +226,7 @@ def main(argv=None):
         "eval_duration_s": args.eval_duration,
         "eval_start": s_start, "eval_refined": s_ref,
         "still_walks": (not s_ref["fell"]),
+        "skipped_updates": sum(1 for h in history if h.get("skipped")),
         "compute": {"wall_total_s": time.time() - t_all, "wall_opt_s": t_opt,
                     "first_step_incl_compile_s": t_compile, "wall_eval_s": t_eval,
                     "gradient_evaluations": len(history),

@@ -59,7 +59,8 @@ def mujoco_c_rollout(batch: int, n_steps: int, dt: float, nthread: int | None = 
 
 
 def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll: int = 1,
-               n_devices: int | None = None, params=None) -> dict:
+               n_devices: int | None = None, params=None, options: dict | None = None
+               ) -> dict:
     """Time one batched evaluation of the full model (summaries only)."""
     import jax
     import jax.numpy as jnp
@@ -67,7 +68,7 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
     from reflex_mjx import optimize, sim
     from reflex_mjx import params as params_lib
 
-    cfg = sim.SimConfig(dt=dt)
+    cfg = sim.with_options(sim.SimConfig(), dt=dt, **(options or {}))
     env = sim.make_env(cfg)
     phys = sim.default_phys()
     n_steps = sim.n_steps_for(duration, dt)
@@ -103,6 +104,8 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
         "device": f"{devs[0].platform}:{devs[0].device_kind}",
         "n_devices": nd,
         "unroll": unroll,
+        "options": dict(options or {}),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "finite": bool(np.all(np.isfinite(np.asarray(out["cost"])))),
     }
 
@@ -114,7 +117,8 @@ def main(args) -> int:
     if args.device == "gpu" and jax.default_backend() != "gpu":
         raise ValueError("--device gpu requested but JAX sees no GPU")
     for b in args.batch:
-        row = run_config(b, args.duration, args.dt, args.repeats, args.unroll)
+        row = run_config(b, args.duration, args.dt, args.repeats, args.unroll,
+                         options=getattr(args, "options", None))
         row["date"] = time.strftime("%Y-%m-%d")
         if args.baseline:
             base = mujoco_c_rollout(b, row["n_steps"], args.dt)

@@ -139,7 +139,8 @@ def cmd_optimize(args) -> int:
             raise UserError(f"unknown optimize option {k!r} in {args.config}")
     kw = dict(cfg_file)
     for k in ("popsize", "generations", "sigma", "seed", "duration", "checkpoint_every",
-              "restart", "stagnation", "dt", "max_wall_s", "chunk", "n_runs"):
+              "restart", "stagnation", "dt", "max_wall_s", "chunk", "n_runs",
+              "robust", "robust_noise"):
         v = getattr(args, k, None)
         if v is not None:
             kw[k] = v
@@ -206,6 +207,8 @@ def _init_distributed(args) -> None:
 
 def cmd_bench(args) -> int:
     from reflex_mjx import bench
+
+    args.options = _parse_sets(args.set) if args.set else {}
 
     return bench.main(args)
 
@@ -306,6 +309,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", dest="n_runs", type=_pos_int("runs"),
                    help="independent CMA-ES runs advanced together in one call "
                         "(fills a GPU; needs --restart none)")
+    p.add_argument("--robust", type=_pos_int("robust"),
+                   help="replicas per individual from perturbed initial conditions; "
+                        "the cost is the worst replica's (default 1)")
+    p.add_argument("--robust-noise", dest="robust_noise", type=float,
+                   help="std of the replicas' initial-condition offsets in unit-cube "
+                        "units (default 0.01)")
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')
@@ -327,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", action="store_true",
                    help="also time a MuJoCo C rollout of the same MJCF")
     p.add_argument("--unroll", type=_pos_int("unroll"), default=1)
+    p.add_argument("--set", action="append", metavar="OPTION=VALUE",
+                   help="model option, e.g. pipeline=mjx (the reference pipeline)")
     p.set_defaults(fn=cmd_bench)
 
     p = sub.add_parser("sensitivity",

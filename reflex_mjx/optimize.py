@@ -71,6 +71,12 @@ class OptimizeConfig:
         advanced together: their populations are evaluated in one batch of
         n_runs x popsize walkers per generation, which fills a GPU whose step
         latency does not grow with the batch. IPOP restarts need n_runs = 1.
+      robust: replicas per individual. Each individual is simulated ``robust``
+        times, replica 0 unperturbed and the others from initial conditions
+        moved by fixed random offsets (std ``robust_noise`` in unit-cube units
+        of the "initial" group); its cost is the worst replica's. Selects gaits
+        whose steadiness survives small state changes (and float rounding).
+      robust_noise: std of the initial-condition offsets (unit cube).
     """
 
     popsize: int = 32
@@ -89,6 +95,8 @@ class OptimizeConfig:
     max_wall_s: float | None = None
     sim_options: tuple = ()
     n_runs: int = 1
+    robust: int = 1
+    robust_noise: float = 0.01
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -105,6 +113,10 @@ class OptimizeConfig:
             raise ValueError(f"restart must be 'none' or 'ipop', got {self.restart!r}")
         if self.n_runs < 1:
             raise ValueError(f"n_runs must be >= 1, got {self.n_runs}")
+        if self.robust < 1:
+            raise ValueError(f"robust must be >= 1, got {self.robust}")
+        if not (math.isfinite(self.robust_noise) and self.robust_noise >= 0):
+            raise ValueError(f"robust_noise must be >= 0, got {self.robust_noise}")
         if self.n_runs > 1 and self.restart != "none":
             raise ValueError("several runs at once (n_runs > 1) need restart='none'")
 
@@ -120,13 +132,52 @@ def default_chunk() -> int | None:
     return 128 if jax.default_backend() == "cpu" else None
 
 
+def replica_offsets(table: params_lib.ParamTable, robust: int, noise: float,
+                    seed: int = 0) -> np.ndarray:
+    """(robust, 48) parameter-value offsets of the robust replicas: row 0 is zero,
+    the others move the "initial" group by N(0, noise) in unit-cube units."""
+    rng = np.random.default_rng(seed)
+    z = rng.normal(0.0, noise, (robust, len(table.names)))
+    z[0] = 0.0
+    z[:, ~table.mask(("initial",))] = 0.0
+    return (z * (table.hi - table.lo)).astype(np.float32)
+
+
+def worst_replica(out: dict, n: int, robust: int) -> dict:
+    """Reduce (n * robust,) summaries to (n,): each individual keeps the summary
+    of its worst (highest-cost) replica."""
+    if robust == 1:
+        return out
+    cost = out["cost"].reshape(n, robust)
+    cost = jnp.where(jnp.isfinite(cost), cost, jnp.inf)
+    i = jnp.argmax(cost, axis=1)
+    return {k: jnp.take_along_axis(v.reshape(n, robust), i[:, None], axis=1)[:, 0]
+            for k, v in out.items()}
+
+
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
-                         n_devices: int = 1, chunk: int | None = None, unroll: int = 1):
+                         n_devices: int = 1, chunk: int | None = None, unroll: int = 1,
+                         offsets: np.ndarray | None = None):
     """Function (P, 48) values -> dict of (P,) summaries, sharded over devices.
 
     The population is padded to a multiple of ``n_devices`` (padding repeats the
-    last individual and is dropped again). Not jitted: call inside a jit.
+    last individual and is dropped again). With ``offsets`` (R, 48) every
+    individual is simulated R times with those parameter offsets (clipped to the
+    bounds) and scored by its worst replica (:func:`worst_replica`). Not jitted:
+    call inside a jit.
     """
+    if offsets is not None and len(offsets) > 1:
+        inner = make_population_eval(env, phys, n_steps, n_devices, chunk, unroll)
+        off = jnp.asarray(offsets)
+        lo, hi = (jnp.asarray(env.table.lo, jnp.float32), jnp.asarray(env.table.hi, jnp.float32))
+
+        def eval_robust(pop):
+            n, r = pop.shape[0], off.shape[0]
+            rep = jnp.clip(pop[:, None, :] + off[None], lo, hi).reshape(n * r, -1)
+            return worst_replica(inner(rep.astype(pop.dtype)), n, r)
+
+        return eval_robust
+
     keys = SUMMARY_KEYS
     chunk = chunk or default_chunk()
 
@@ -211,8 +262,10 @@ class Optimizer:
             return self._gen_fns[popsize]
         es = CMA_ES(population_size=popsize, solution=jnp.zeros(self.n_free, jnp.float32))
         es_params = es.default_params.replace(std_init=self.cfg.sigma)
+        offsets = replica_offsets(self.table, self.cfg.robust, self.cfg.robust_noise,
+                                  self.cfg.seed)
         evaluate = make_population_eval(self.env, self.phys, self.n_steps, self.n_devices,
-                                        self.cfg.chunk)
+                                        self.cfg.chunk, offsets=offsets)
 
         def generation(key, state):
             k_ask, k_tell = jax.random.split(key)

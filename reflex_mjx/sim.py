@@ -45,6 +45,12 @@ class SimConfig:
       muscle, reflex, contact, fall, energy, steady, cost: option structs.
       initial_height: "stance" (stance foot just touches, F.3) or "lowest" (the
         lowest contact point of either foot touches).
+      pipeline: "lean" (default) runs only the MJX stages this model needs
+        (kinematics, COM, composite inertia, COM velocities, bias forces) and
+        maps the foot forces to joint space with the feet's own Jacobians;
+        "mjx" runs the full ``mjx.fwd_position``/``fwd_velocity`` and
+        ``xfrc_accumulate`` (the reference path; the two agree to float
+        rounding, tests/test_sim.py).
     """
 
     dt: float = static_field(default=0.0005)
@@ -58,6 +64,10 @@ class SimConfig:
     steady: steady.SteadyOptions = static_field(default=steady.SteadyOptions())
     cost: cost.CostConfig = static_field(default=cost.CostConfig())
     initial_height: str = static_field(default="stance")
+    pipeline: str = static_field(default="lean")
+
+
+PIPELINES = ("lean", "mjx")
 
 
 @struct
@@ -111,9 +121,13 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
     """Load the MJCF and build the static environment for ``cfg``."""
     if not cfg.dt > 0:
         raise ValueError(f"dt must be positive, got {cfg.dt}")
+    if cfg.pipeline not in PIPELINES:
+        raise ValueError(f"pipeline must be one of {PIPELINES}, got {cfg.pipeline!r}")
     if cfg.stance_leg not in constants.SIDES:
         raise ValueError(f"stance_leg must be 'l' or 'r', got {cfg.stance_leg!r}")
     m = model.load_mj_model(mjcf, dt=cfg.dt)
+    if cfg.pipeline == "lean":
+        _check_lean(m)
     ro = cfg.reflex
     return Env(
         mx=model.put_model(m),
@@ -124,6 +138,23 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
         n_mid=delay.n_steps(ro.delay_mid, cfg.dt),
         n_short=delay.n_steps(ro.delay_short, cfg.dt),
     )
+
+
+def _check_lean(m) -> None:
+    """The lean pipeline skips MuJoCo's passive forces, tendons, actuators and
+    constraints; refuse a model that has any of them."""
+    bad = []
+    if np.any(m.dof_damping) or np.any(m.jnt_stiffness) or np.any(m.dof_frictionloss):
+        bad.append("joint damping/stiffness/friction")
+    if m.ntendon or m.nu or m.neq:
+        bad.append("tendons/actuators/equalities")
+    if np.any(m.jnt_limited) or np.any(m.geom_contype | m.geom_conaffinity):
+        bad.append("joint limits or colliding geoms")
+    if np.any(m.body_gravcomp) or m.opt.density or m.opt.viscosity:
+        bad.append("gravity compensation or fluid forces")
+    if bad:
+        raise ValueError("pipeline='lean' needs a model without " + ", ".join(bad)
+                         + "; use pipeline='mjx'")
 
 
 @struct
@@ -328,6 +359,32 @@ def init_state(env: Env, pvec: Array, phys: PhysParams) -> SimState:
 # ---------------------------------------------------------------------------
 # one step
 # ---------------------------------------------------------------------------
+def _forward(env: Env, d: mjx.Data) -> mjx.Data:
+    """Position- and velocity-dependent quantities of the rigid bodies."""
+    mx = env.mx
+    if env.cfg.pipeline == "mjx":
+        return mjx.fwd_velocity(mx, mjx.fwd_position(mx, d))
+    d = mjx.kinematics(mx, d)
+    d = mjx.com_pos(mx, d)
+    d = mjx.crb(mx, d)
+    d = mjx.com_vel(mx, d)
+    return mjx.rne(mx, d)
+
+
+def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array) -> Array:
+    """Generalized force of a (2, 3) force and (2, 3) torque on the feet, applied
+    at the feet's COMs (J_p^T f + J_r^T tau with static dof masks)."""
+    sp = env.spec
+    feet = np.array(sp.foot_bodies)
+    cdof = d.cdof
+    off = d.xipos[feet] - d.subtree_com[sp.trunk_body]  # (2, 3)
+    jacp = cdof[None, :, 3:] + jnp.cross(cdof[None, :, :3], off[:, None, :])  # (2, nv, 3)
+    mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, :, None]
+    q = jnp.sum(jacp * mask * force[:, None, :], axis=-1)
+    q = q + jnp.sum(cdof[None, :, :3] * mask * torque[:, None, :], axis=-1)
+    return jnp.sum(q, axis=0)
+
+
 def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
                     normal: Array, joint_damping: Array) -> mjx.Data:
     """Semi-implicit Euler with the stiff damping terms taken implicitly.
@@ -340,8 +397,14 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
     """
     mx, sp = env.mx, env.spec
     dt = env.cfg.dt
-    qfrc = (d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied
-            + mjx.xfrc_accumulate(mx, d))
+    if env.cfg.pipeline == "mjx":
+        qfrc = (d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied
+                + mjx.xfrc_accumulate(mx, d))
+    else:  # no passive or actuator forces (checked in make_env)
+        feet = np.array(sp.foot_bodies)
+        qfrc = (d.qfrc_applied - d.qfrc_bias
+                + _foot_wrench_qfrc(env, d, d.xfrc_applied[feet, :3],
+                                    d.xfrc_applied[feet, 3:]))
     # point Jacobians of the 4 lumped contact centres, projected on n: (2, 2, nv)
     cdof = d.cdof  # (nv, 6) [rot, lin] at the subtree COM of the root
     off = p_center - d.subtree_com[sp.trunk_body]
@@ -390,8 +453,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
     d0 = s.data
     dtype = d0.qpos.dtype
 
-    d = mjx.fwd_position(mx, d0)
-    d = mjx.fwd_velocity(mx, d)
+    d = _forward(env, d0)
     phi, phid = _leg_angles(d)
 
     # ---- ground contact (SG2013 Sec. II-B)
@@ -458,7 +520,9 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
     contact_now = (load > cfg.steady.contact_threshold).astype(dtype)
     top = d.site_xpos[sp.trunk_top_site]
     legs = d.site_xpos[np.array(sp.edge_sites)]
-    sstate = steady.update(s.steady, contact_now, top, legs, com[:2], t, dt, cfg.steady)
+    fwd = _trunk_angles(d, sp)[4]  # heading frame of the steady test
+    sstate = steady.update(s.steady, contact_now, top, legs, com[:2], t, dt, cfg.steady,
+                           heading=fwd[:2])
     seg_h = contact.height(legs[:, :2], phys.ground)  # hips and knees
     trunk_h = contact.height(d.xipos[sp.trunk_body], phys.ground)
     ok = (joints.joints_in_range(phi, cfg.fall)

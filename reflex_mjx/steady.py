@@ -10,6 +10,14 @@ Left and right strikes are mirror images: by default ("mirror") each snapshot
 is expressed in the striking leg's frame (lateral coordinate flipped for right
 strikes, ipsilateral edges first) and consecutive strikes are compared;
 "same_leg" compares each strike with the previous strike of the same leg.
+
+The relative positions are expressed in the walker's heading frame at the
+strike (x along the trunk's horizontal forward direction, y to its left) by
+default (``frame="heading"``), so that the test does not depend on the
+direction of walking over the ground: mirroring the lateral world coordinate
+of a walker that goes straight but 1 degree off the x axis would add about
+2 sin(1 deg) |r| per edge, which over the 11 edges exceeds the 3 cm threshold.
+``frame="world"`` keeps the world axes [INFERRED F.2].
 """
 
 from __future__ import annotations
@@ -32,6 +40,8 @@ class SteadyOptions:
       contact_threshold: foot load above which the foot touches [N].
       d_missing: d_steady reported before two strikes were compared [m].
       report: "last" or "min" d_steady for the non-steady cost branch.
+      frame: "heading" (relative positions in the trunk's heading frame at the
+        strike) or "world" (world axes) [INFERRED F.2].
     """
 
     threshold: float = static_field(default=0.03)
@@ -41,6 +51,7 @@ class SteadyOptions:
     contact_threshold: float = static_field(default=0.0)
     d_missing: float = static_field(default=10.0)
     report: str = static_field(default="last")
+    frame: str = static_field(default="heading")
 
 
 @struct
@@ -98,19 +109,26 @@ def init(contact: Array, n_edges: int, opts: SteadyOptions, dtype=jnp.float32) -
     )
 
 
-def _snapshot(top: Array, legs: Array, leg: int) -> Array:
+def _snapshot(top: Array, legs: Array, leg: int, heading: Array | None = None) -> Array:
     """Edges (trunk top, ipsilateral leg, contralateral leg) relative to the
-    striking heel, mirrored onto the left for right strikes: (11, 3) [m]."""
+    striking heel, in the heading frame given by the unit horizontal forward
+    vector ``heading`` (2,) (None = world axes), mirrored onto the left for
+    right strikes: (11, 3) [m]."""
     origin = legs[leg, 3]  # heel of the striking leg
     order = (leg, 1 - leg)
     pts = jnp.concatenate([top[None], legs[order[0]], legs[order[1]]], axis=0) - origin
+    if heading is not None:
+        c, s = heading[0], heading[1]
+        pts = jnp.stack([c * pts[:, 0] + s * pts[:, 1], -s * pts[:, 0] + c * pts[:, 1],
+                         pts[:, 2]], axis=-1)
     if leg == 1:  # mirror right strikes onto the left
         pts = pts * jnp.array([1.0, -1.0, 1.0], pts.dtype)
     return pts
 
 
 def update(s: SteadyState, contact: Array, top: Array, legs: Array, com_xy: Array,
-           t: Array, dt: float, opts: SteadyOptions) -> SteadyState:
+           t: Array, dt: float, opts: SteadyOptions, heading: Array | None = None
+           ) -> SteadyState:
     """Advance the tracker by one step.
 
     Args:
@@ -118,12 +136,18 @@ def update(s: SteadyState, contact: Array, top: Array, legs: Array, com_xy: Arra
       contact: (2,) current foot contact (0/1).
       top: (3,) trunk top position; legs: (2, 5, 3) leg edge positions [m].
       com_xy: (2,) horizontal COM position [m]; t: time [s]; dt: step [s].
+      heading: (2,) unit horizontal forward direction of the trunk (used when
+        ``opts.frame == "heading"``; None = the x axis).
     """
+    if opts.frame not in ("heading", "world"):
+        raise ValueError(f"steady.frame must be 'heading' or 'world', got {opts.frame!r}")
+    if opts.frame == "world":
+        heading = None
     contact = contact.astype(s.air_time.dtype)
     for leg in (0, 1):
         strike = (contact[leg] > 0.5) & (s.contact[leg] < 0.5) & (
             s.air_time[leg] >= opts.min_swing_time)
-        snap = _snapshot(top, legs, leg)
+        snap = _snapshot(top, legs, leg, heading)
         slot = 0 if opts.compare == "mirror" else leg
         has = s.has_snap[slot] > 0.5
         d = jnp.sum(jnp.sqrt(jnp.sum((snap - s.snap[slot]) ** 2, axis=-1) + 1e-12))

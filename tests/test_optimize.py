@@ -85,3 +85,27 @@ def test_several_runs_in_one_call(tmp_path):
     assert gen_fn._cache_size() == 1  # never recompiled between generations
     with pytest.raises(ValueError, match="restart"):
         _cfg(n_runs=2, restart="ipop").validate()
+
+
+def test_robust_replicas_offsets_and_worst_reduction():
+    table = params.default_table()
+    off = optimize.replica_offsets(table, 4, 0.02, seed=1)
+    assert off.shape == (4, 48)
+    assert np.all(off[0] == 0.0)  # replica 0 is the individual itself
+    init = table.mask(("initial",))
+    assert np.all(off[:, ~init] == 0.0) and np.any(off[1:, init] != 0.0)
+    # 2 individuals x 3 replicas: each keeps its worst replica's summary
+    out = {"cost": jnp.array([1.0, 5.0, 2.0, jnp.nan, 0.5, 0.7]),
+           "fell": jnp.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])}
+    red = optimize.worst_replica(out, 2, 3)
+    np.testing.assert_array_equal(np.asarray(red["fell"]), [1.0, 0.0])
+    assert float(red["cost"][0]) == 5.0 and np.isnan(float(red["cost"][1]))
+    with pytest.raises(ValueError, match="robust"):
+        _cfg(robust=0).validate()
+
+
+def test_robust_optimization_runs(tmp_path):
+    opt = optimize.Optimizer(_cfg(robust=3, generations=2), params.default_table().nominal,
+                             tmp_path / "r", log=lambda *_: None)
+    ck = opt.run()
+    assert ck["gen"] == 2 and np.isfinite(ck["best_cost"])

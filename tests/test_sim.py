@@ -138,3 +138,26 @@ def test_slope_contact_ground_normal(phys, nominal):
     pc = np.asarray(s.data.site_xpos)[np.array(env.spec.center_sites)]
     h = np.asarray(contact.height(jnp.asarray(pc), ph.ground))
     assert abs(h[1].min()) < 1e-5
+
+
+def test_lean_pipeline_matches_mjx_reference(phys):
+    """The fast path (lean MJX stages, foot Jacobians) and the reference path
+    (full mjx.fwd_position/fwd_velocity + xfrc_accumulate) agree on a 2 s walk.
+
+    Tolerance: both compute the same quantities in float32 with reordered sums,
+    so they may differ by rounding, which a walker amplifies; 1e-3 relative on
+    distance, energy and CoT over 2 s is far below the 0.5 ms time-step error
+    (2.5 % in distance, benchmarks/RESULTS.md)."""
+    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
+    n = sim.n_steps_for(2.0, 5e-4)
+    out = {}
+    for pipe in ("lean", "mjx"):
+        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
+        out[pipe] = jax.jit(lambda p, e=e: sim.evaluate(e, p, phys, n))(pv)
+    assert not bool(out["lean"]["fell"]) and not bool(out["mjx"]["fell"])
+    for k in ("distance_m", "energy_J", "cot"):
+        np.testing.assert_allclose(np.asarray(out["lean"][k]), np.asarray(out["mjx"][k]),
+                                   rtol=1e-3, atol=1e-4)
+    assert int(out["lean"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
+    with pytest.raises(ValueError, match="pipeline"):
+        sim.make_env(sim.with_options(sim.SimConfig(), pipeline="fast"))

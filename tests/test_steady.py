@@ -129,3 +129,29 @@ def test_initial_state():
     assert s.snap.shape == (2, N_EDGES, 3)
     assert int(s.n_strikes) == 0 and float(s.steady) == 0.0
     assert float(s.d_last) == steady.SteadyOptions().d_missing
+
+
+@pytest.mark.parametrize("frame, steady_expected", [("heading", 1.0), ("world", 0.0)])
+def test_periodic_gait_walking_off_axis(frame, steady_expected):
+    """The same periodic mirrored gait walked 3 degrees off the x axis is steady in
+    the heading frame (the default) and not when mirrored about the world x axis."""
+    ang = np.deg2rad(3.0)
+    R = np.array([[np.cos(ang), -np.sin(ang), 0.0], [np.sin(ang), np.cos(ang), 0.0],
+                  [0.0, 0.0, 1.0]])
+    heading = jnp.asarray([np.cos(ang), np.sin(ang)], jnp.float32)
+    opts = steady.SteadyOptions(frame=frame)
+    upd = jax.jit(lambda s, c, top, legs, com, t: steady.update(
+        s, c, top, legs, com, t, DT, opts, heading=heading))
+    n = 9 * STEP + 5
+    contact = _contacts(n)
+    s = steady.init(jnp.asarray(contact[0], jnp.float32), N_EDGES, opts)
+    for i in range(n):
+        top, legs = _pose(max(i // STEP, 1))
+        top, legs = top @ R.T, legs @ R.T
+        s = upd(s, jnp.asarray(contact[i], jnp.float32), jnp.asarray(top, jnp.float32),
+                jnp.asarray(legs, jnp.float32), jnp.asarray(top[:2], jnp.float32),
+                jnp.float32(i * DT))
+    assert int(s.n_strikes) == 9
+    assert float(s.steady) == steady_expected
+    if frame == "world":
+        assert float(s.d_min) > opts.threshold
