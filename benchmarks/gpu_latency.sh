@@ -12,7 +12,7 @@ b() { python3 -m reflex_mjx.cli bench --device gpu --batch 64 --duration 2 --rep
 lev() { echo "== $1" >&2; shift; "$@" | sed "s/^{/{\"lever\": \"$LEVER\", /" >> "$out/gpu_levers.jsonl"; }
 LEVER="mjx pipeline (reference)"; lev "$LEVER" b --set pipeline=mjx
 LEVER="lean pipeline"; lev "$LEVER" b
-LEVER="lean, unroll 8"; lev "$LEVER" b --unroll 8
+LEVER="lean, unroll 4"; lev "$LEVER" b --unroll 4
 CB="FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
 LEVER="lean, command buffers incl. WHILE"
 XLA_FLAGS="--xla_gpu_enable_command_buffer=$CB --xla_gpu_graph_min_graph_size=1" lev "$LEVER" b
