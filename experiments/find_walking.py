@@ -34,6 +34,9 @@ def main(argv=None):
     ap.add_argument("--restart", default="ipop", choices=("none", "ipop"))
     ap.add_argument("--runs", type=int, default=1,
                     help="independent CMA-ES runs advanced together (needs --restart none)")
+    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                    help="search-only model/cost option, e.g. steady.threshold=0.015 "
+                         "(a stricter steady test while searching)")
     ap.add_argument("--max-wall-s", type=float, default=None,
                     help="stop all stages (checkpointed) after this much wall time")
     ap.add_argument("--cpu-devices", type=int, default=0,
@@ -44,7 +47,16 @@ def main(argv=None):
                                    f" --xla_force_host_platform_device_count={args.cpu_devices}")
     from reflex_mjx import optimize, params
 
+    import json
     import time
+    extra_options = []
+    for it in args.set:
+        k, v = it.split("=", 1)
+        try:
+            v = json.loads(v)
+        except json.JSONDecodeError:
+            pass
+        extra_options.append((k, v))
     t_start = time.time()
     table = params.default_table()
     start = params.load(args.start) if args.start else table.nominal
@@ -57,7 +69,8 @@ def main(argv=None):
                                       robust_noise=args.robust_noise,
                                       restart=args.restart, n_runs=args.runs,
                                       sim_options=(("cost.fall_measure",
-                                                    args.fall_measure),),
+                                                    args.fall_measure),
+                                                   *extra_options),
                                       max_wall_s=None if args.max_wall_s is None else
                                       max(1.0, args.max_wall_s - (time.time() - t_start)))
         opt = optimize.Optimizer(cfg, start, run_dir)

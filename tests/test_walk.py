@@ -1,16 +1,39 @@
-"""The shipped gait (slow: a 10 s rollout)."""
+"""The shipped gait (slow: 20 s rollouts)."""
 
+import numpy as np
 import pytest
 
 from reflex_mjx import api, params
 
+WALK = params.ASSETS / "params" / "walk_1p3.toml"
+
 
 @pytest.mark.slow
-def test_shipped_parameters_walk_10_s():
-    path = params.ASSETS / "params" / "walk_1p3.toml"
-    res = api.simulate(str(path), duration=10.0, record_every=0)
+def test_shipped_parameters_walk_20_s_steadily_at_1p3():
+    """What `reflex-mjx simulate --params assets/params/walk_1p3.toml --duration 20`
+    must show: the full 20 s, the paper's steady-gait test, 1.3 +- 0.1 m/s forward."""
+    res = api.simulate(str(WALK), duration=20.0, record_every=0)
     s = res.summary
     assert not s["fell"]
+    assert s["steady"] and s["n_steady_steps"] >= 6
+    assert 1.2 <= s["v_avg_steady_mps"][0] <= 1.4
     assert 1.2 <= s["speed_mps"][0] <= 1.4
     assert abs(s["speed_mps"][1]) < 0.1
-    assert s["n_heel_strikes"] >= 12
+    assert s["n_heel_strikes"] >= 24
+    assert s["cost"] < 100.0  # the steady branch of eq. 6
+
+
+@pytest.mark.slow
+def test_shipped_gait_is_steady_from_perturbed_initial_states():
+    """Steadiness is a property of the gait, not of float rounding: every one of 4
+    walkers started from initial conditions moved by 1 % of their ranges walks 20 s
+    steadily (one vmapped batch, a different batch shape than the single run)."""
+    from reflex_mjx import optimize
+
+    table = params.default_table()
+    vec = params.load(WALK)
+    off = optimize.replica_offsets(table, 4, 0.01, seed=7)
+    pop = np.clip(vec[None] + off, table.lo, table.hi)
+    out = api.simulate_batch(pop, duration=20.0)
+    assert not np.any(np.asarray(out["fell"]))
+    assert np.all(np.asarray(out["steady"]))
