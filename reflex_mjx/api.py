@@ -144,6 +144,7 @@ def simulate(params=None, duration: float = 2.0, cfg: sim.SimConfig | None = Non
                 recs.append(r)
         done += n
         if progress is not None:
+            jax.block_until_ready(s)  # dispatch is asynchronous: report finished work
             progress(done / n_steps)
     out = jax.jit(lambda s: sim.summarize(env, s, n_steps * cfg.dt))(s)
     out = jax.device_get(out)
