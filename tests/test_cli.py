@@ -69,3 +69,27 @@ def test_simulate_writes_outputs(tmp_path, capsys):
     assert header == ("t,left_fx,left_fy,left_fz,left_mz,right_fx,right_fy,right_fz,"
                       "right_mz")
     assert (out / "grf.png").stat().st_size > 10_000
+
+
+def test_bench_smoke(capsys):
+    """`reflex-mjx bench` in CI size: one JSON line per batch with the documented keys,
+    the MuJoCo C baseline and its ratio."""
+    code = cli.main(["bench", "--batch", "1", "2", "--duration", "0.005", "--repeats", "1",
+                     "--baseline"])
+    assert code == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
+            if line.startswith("{")]
+    assert [r["batch"] for r in rows] == [1, 2]
+    keys = ("batch", "duration_s", "dt", "steps_per_s", "realtime_factor", "compile_s",
+            "run_s", "peak_mem_mb", "device", "baseline_steps_per_s", "ratio_to_mujoco_c")
+    for r in rows:
+        assert all(k in r for k in keys), r
+        assert r["steps_per_s"] > 0 and r["baseline_steps_per_s"] > 0 and r["finite"]
+        assert r["ratio_to_mujoco_c"] == pytest.approx(
+            r["steps_per_s"] / r["baseline_steps_per_s"])
+
+
+def test_bench_bad_option(capsys):
+    code, err = _run(["bench", "--batch", "1", "--duration", "0.005", "--set",
+                      "pipeline=fast"], capsys)
+    assert code == 2 and "pipeline" in err[0]
