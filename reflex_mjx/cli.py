@@ -140,7 +140,7 @@ def cmd_optimize(args) -> int:
     kw = dict(cfg_file)
     for k in ("popsize", "generations", "sigma", "seed", "duration", "checkpoint_every",
               "restart", "stagnation", "dt", "max_wall_s", "chunk", "n_runs",
-              "robust", "robust_noise"):
+              "robust", "robust_noise", "unroll"):
         v = getattr(args, k, None)
         if v is not None:
             kw[k] = v
@@ -309,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", dest="n_runs", type=_pos_int("runs"),
                    help="independent CMA-ES runs advanced together in one call "
                         "(fills a GPU; needs --restart none)")
+    p.add_argument("--unroll", type=_pos_int("unroll"),
+                   help="scan unroll factor (default 2 on CPU, 1 on GPU)")
     p.add_argument("--robust", type=_pos_int("robust"),
                    help="replicas per individual from perturbed initial conditions; "
                         "the cost is the worst replica's (default 1)")

@@ -77,6 +77,8 @@ class OptimizeConfig:
         of the "initial" group); its cost is the worst replica's. Selects gaits
         whose steadiness survives small state changes (and float rounding).
       robust_noise: std of the initial-condition offsets (unit cube).
+      unroll: ``lax.scan`` unroll factor of the rollout (None = 2 on CPU, where
+        it pays about 1.3x, and 1 on accelerators; benchmarks/RESULTS.md).
     """
 
     popsize: int = 32
@@ -97,6 +99,7 @@ class OptimizeConfig:
     n_runs: int = 1
     robust: int = 1
     robust_noise: float = 0.01
+    unroll: int | None = None
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -113,6 +116,8 @@ class OptimizeConfig:
             raise ValueError(f"restart must be 'none' or 'ipop', got {self.restart!r}")
         if self.n_runs < 1:
             raise ValueError(f"n_runs must be >= 1, got {self.n_runs}")
+        if self.unroll is not None and self.unroll < 1:
+            raise ValueError(f"unroll must be >= 1, got {self.unroll}")
         if self.robust < 1:
             raise ValueError(f"robust must be >= 1, got {self.robust}")
         if not (math.isfinite(self.robust_noise) and self.robust_noise >= 0):
@@ -124,6 +129,11 @@ class OptimizeConfig:
 def pad_to(n: int, k: int) -> int:
     """Smallest multiple of k that is >= n."""
     return -(-n // k) * k
+
+
+def default_unroll() -> int:
+    """Scan unroll factor: 2 on CPU (measured faster), 1 on accelerators."""
+    return 2 if jax.default_backend() == "cpu" else 1
 
 
 def default_chunk() -> int | None:
@@ -265,7 +275,8 @@ class Optimizer:
         offsets = replica_offsets(self.table, self.cfg.robust, self.cfg.robust_noise,
                                   self.cfg.seed)
         evaluate = make_population_eval(self.env, self.phys, self.n_steps, self.n_devices,
-                                        self.cfg.chunk, offsets=offsets)
+                                        self.cfg.chunk, offsets=offsets,
+                                        unroll=self.cfg.unroll or default_unroll())
 
         def generation(key, state):
             k_ask, k_tell = jax.random.split(key)

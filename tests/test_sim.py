@@ -151,13 +151,18 @@ def test_lean_pipeline_matches_mjx_reference(phys):
     pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
     n = sim.n_steps_for(2.0, 5e-4)
     out = {}
-    for pipe in ("lean", "mjx"):
+    for pipe, unroll in (("lean", 1), ("mjx", 1), ("lean", 2)):
         e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
-        out[pipe] = jax.jit(lambda p, e=e: sim.evaluate(e, p, phys, n))(pv)
+        out[pipe, unroll] = jax.jit(
+            lambda p, e=e, u=unroll: sim.evaluate(e, p, phys, n, unroll=u))(pv)
+    out["lean"], out["mjx"] = out["lean", 1], out["mjx", 1]
     assert not bool(out["lean"]["fell"]) and not bool(out["mjx"]["fell"])
     for k in ("distance_m", "energy_J", "cot"):
         np.testing.assert_allclose(np.asarray(out["lean"][k]), np.asarray(out["mjx"][k]),
                                    rtol=1e-3, atol=1e-4)
+        # scan unrolling (the CPU default of the optimizer) changes nothing
+        np.testing.assert_allclose(np.asarray(out["lean", 2][k]), np.asarray(out["lean"][k]),
+                                   rtol=1e-5, atol=1e-6)
     assert int(out["lean"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
     with pytest.raises(ValueError, match="pipeline"):
         sim.make_env(sim.with_options(sim.SimConfig(), pipeline="fast"))
