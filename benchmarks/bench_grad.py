@@ -1,7 +1,9 @@
 """Gradient cost vs the forward pass, and XLA memory with/without checkpointing.
 
 For a horizon of n steps of the full walker (muscles, contact, reflexes) this
-times, after compilation (minimum of --repeats calls, ``block_until_ready``):
+times, after compiling every configuration, the minimum of --repeats rounds
+that call each configuration once (round robin, ``block_until_ready``; on a
+shared machine a load change then affects all configurations alike):
 
 * ``fwd``: the 5 outcomes of ``sensitivity.horizon_outcomes`` (forward only)
 * ``grad``: ``jax.value_and_grad`` of one scalar (the eq.-6 cost)
@@ -51,21 +53,34 @@ def _fn(name, env, phys, n, block, opts):
     raise ValueError(name)
 
 
-def bench(name, env, phys, x0, n, repeats, opts):
+def build(name, env, phys, x0, n, opts):
+    """Compiled function of one configuration, its compile time and XLA temp bytes."""
     block = sensitivity.auto_block(n) if name.endswith("_ckpt") else 0
     t0 = time.perf_counter()
     compiled = jax.jit(_fn(name, env, phys, n, block, opts)).lower(x0).compile()
     t_compile = time.perf_counter() - t0
     mem = compiled.memory_analysis()
-    times = []
-    for _ in range(repeats if name != "jacfwd" else 1):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(compiled(x0))
-        times.append(time.perf_counter() - t0)
-    finite = bool(all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree.leaves(out)))
-    return {"config": name, "block": block, "run_s": min(times), "compile_s": t_compile,
-            "temp_bytes": int(mem.temp_size_in_bytes) if mem is not None else None,
-            "finite": finite}
+    return compiled, {"config": name, "block": block, "compile_s": t_compile,
+                      "temp_bytes": int(mem.temp_size_in_bytes) if mem is not None else None}
+
+
+def time_round_robin(compiled: dict, x0, repeats: int) -> dict:
+    """Minimum wall time per configuration over ``repeats`` rounds that call
+    every configuration once (a load change on a shared machine then hits all
+    configurations alike, so the ratios stay meaningful); jacfwd runs once."""
+    times = {k: [] for k in compiled}
+    finite = {}
+    for r in range(repeats):
+        for name, fn in compiled.items():
+            if name == "jacfwd" and r > 0:
+                continue
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(x0))
+            times[name].append(time.perf_counter() - t0)
+            finite[name] = bool(all(np.all(np.isfinite(np.asarray(a)))
+                                    for a in jax.tree.leaves(out)))
+    return {k: {"run_s": min(v), "run_s_all": v, "finite": finite[k]}
+            for k, v in times.items()}
 
 
 def main(argv=None):
@@ -88,12 +103,14 @@ def main(argv=None):
     x0 = sensitivity.pack(env, jnp.asarray(vec, dtype), phys)
     dev = jax.devices()[0]
     for n in args.n_steps:
-        base = None
+        compiled, info = {}, {}
         for name in args.configs:
-            r = bench(name, env, phys, x0, n, args.repeats, opts)
-            sim_s = n * env.cfg.dt
-            if name == "fwd":
-                base = r["run_s"]
+            compiled[name], info[name] = build(name, env, phys, x0, n, opts)
+        timed = time_round_robin(compiled, x0, args.repeats)
+        base = timed["fwd"]["run_s"] if "fwd" in timed else None
+        sim_s = n * env.cfg.dt
+        for name in args.configs:
+            r = {**info[name], **timed[name]}
             r.update({
                 "n_steps": n, "sim_s": sim_s, "run_s_per_sim_s": r["run_s"] / sim_s,
                 "ratio_to_fwd": (r["run_s"] / base) if base else None,
@@ -102,7 +119,6 @@ def main(argv=None):
                 "host": platform.node(), "cpu_count": os.cpu_count(),
             })
             print(json.dumps(r), flush=True)
-
 
 if __name__ == "__main__":
     main()

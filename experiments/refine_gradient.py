@@ -226,6 +226,7 @@ def main(argv=None):
         "eval_duration_s": args.eval_duration,
         "eval_start": s_start, "eval_refined": s_ref,
         "still_walks": (not s_ref["fell"]),
+        "refined_steady": bool(s_ref["steady"]),
         "skipped_updates": sum(1 for h in history if h.get("skipped")),
         "compute": {"wall_total_s": time.time() - t_all, "wall_opt_s": t_opt,
                     "first_step_incl_compile_s": t_compile, "wall_eval_s": t_eval,
@@ -242,8 +243,11 @@ def main(argv=None):
                        f"J {hb['J']:.4f}")
 
     def line(s):
+        d = s.get("d_steady")
+        d = f"{d:.3f} m" if isinstance(d, float) else "n/a"
         return (f"fell {bool(s['fell'])} (t_walk {s['t_walk']:.2f} s), speed "
-                f"{s['speed_mps'][0]:.3f} m/s, CoT {s['cot']:.3f} J/(kg m), cost {s['cost']:.3f}")
+                f"{s['speed_mps'][0]:.3f} m/s, CoT {s['cot']:.3f} J/(kg m), cost {s['cost']:.3f}, "
+                f"steady {bool(s['steady'])} (d_steady {d}, {s['n_steady_steps']} steady steps)")
     print(f"horizon objective: J {h0['J']:.4f} -> {hb['J']:.4f}, CoT {h0['cot']:.4f} -> "
           f"{hb['cot']:.4f} ({report['horizon_cot_change_pct']:+.2f} %), speed "
           f"{h0['speed']:.3f} -> {hb['speed']:.3f} m/s")

@@ -116,6 +116,10 @@ def main(args) -> int:
 
     if args.device == "gpu" and jax.default_backend() != "gpu":
         raise ValueError("--device gpu requested but JAX sees no GPU")
+    if args.unroll is None:
+        from reflex_mjx import optimize
+
+        args.unroll = optimize.default_unroll()
     for b in args.batch:
         row = run_config(b, args.duration, args.dt, args.repeats, args.unroll,
                          options=getattr(args, "options", None))

@@ -337,7 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cpu-devices", type=_pos_int("cpu-devices"), default=None)
     p.add_argument("--baseline", action="store_true",
                    help="also time a MuJoCo C rollout of the same MJCF")
-    p.add_argument("--unroll", type=_pos_int("unroll"), default=1)
+    p.add_argument("--unroll", type=_pos_int("unroll"), default=None,
+                   help="scan unroll factor (default: the optimizer's, 2 on CPU, 1 on GPU)")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help="model option, e.g. pipeline=mjx (the reference pipeline)")
     p.set_defaults(fn=cmd_bench)
