@@ -120,5 +120,6 @@ def main(argv=None):
             })
             print(json.dumps(r), flush=True)
 
+
 if __name__ == "__main__":
     main()
