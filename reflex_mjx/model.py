@@ -6,12 +6,18 @@ simulator needs (sites of the contacts and of the segment edges, bodies).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from pathlib import Path
 
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+# mujoco.mjx prints a notice about its optional Warp backend to stdout on import;
+# keep stdout clean for the JSON lines of `reflex-mjx bench`
+with contextlib.redirect_stdout(sys.stderr):
+    from mujoco import mjx
 
 from reflex_mjx import constants
 from reflex_mjx.types import static_field, struct

@@ -26,11 +26,11 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from reflex_mjx import constants, contact, cost, delay, energy, joints, model, muscle
 from reflex_mjx import params as params_lib
 from reflex_mjx import reflex, steady
+from reflex_mjx.model import mjx
 from reflex_mjx.types import Array, static_field, struct
 
 
