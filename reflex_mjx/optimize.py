@@ -78,7 +78,8 @@ class OptimizeConfig:
         whose steadiness survives small state changes (and float rounding).
       robust_noise: std of the initial-condition offsets (unit cube).
       unroll: ``lax.scan`` unroll factor of the rollout (None = 2 on CPU, where
-        it pays about 1.3x, and 1 on accelerators; benchmarks/RESULTS.md).
+        it bought 1.3x on a busy machine and nothing measurable on an idle one,
+        and 1 on accelerators; benchmarks/RESULTS.md).
     """
 
     popsize: int = 32
@@ -132,7 +133,8 @@ def pad_to(n: int, k: int) -> int:
 
 
 def default_unroll() -> int:
-    """Scan unroll factor: 2 on CPU (measured faster), 1 on accelerators."""
+    """Scan unroll factor: 2 on CPU (never slower there, faster under load), 1 on
+    accelerators."""
     return 2 if jax.default_backend() == "cpu" else 1
 
 

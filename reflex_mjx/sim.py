@@ -371,17 +371,24 @@ def _forward(env: Env, d: mjx.Data) -> mjx.Data:
     return mjx.rne(mx, d)
 
 
+def _point_jacp(d: mjx.Data, spec: model.ModelSpec, points: Array) -> Array:
+    """Translational Jacobians (..., nv, 3) of world points (..., 3) on a body that
+    every dof moves (mask the dofs that do not move it); cdof is (nv, 6) [rot, lin]
+    at the subtree COM of the root."""
+    cdof = d.cdof
+    off = points[..., None, :] - d.subtree_com[spec.trunk_body]
+    return cdof[:, 3:] + jnp.cross(cdof[:, :3], off)
+
+
 def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array) -> Array:
     """Generalized force of a (2, 3) force and (2, 3) torque on the feet, applied
     at the feet's COMs (J_p^T f + J_r^T tau with static dof masks)."""
     sp = env.spec
     feet = np.array(sp.foot_bodies)
-    cdof = d.cdof
-    off = d.xipos[feet] - d.subtree_com[sp.trunk_body]  # (2, 3)
-    jacp = cdof[None, :, 3:] + jnp.cross(cdof[None, :, :3], off[:, None, :])  # (2, nv, 3)
+    jacp = _point_jacp(d, sp, d.xipos[feet])  # (2, nv, 3)
     mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, :, None]
     q = jnp.sum(jacp * mask * force[:, None, :], axis=-1)
-    q = q + jnp.sum(cdof[None, :, :3] * mask * torque[:, None, :], axis=-1)
+    q = q + jnp.sum(d.cdof[None, :, :3] * mask * torque[:, None, :], axis=-1)
     return jnp.sum(q, axis=0)
 
 
@@ -406,9 +413,7 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
                 + _foot_wrench_qfrc(env, d, d.xfrc_applied[feet, :3],
                                     d.xfrc_applied[feet, 3:]))
     # point Jacobians of the 4 lumped contact centres, projected on n: (2, 2, nv)
-    cdof = d.cdof  # (nv, 6) [rot, lin] at the subtree COM of the root
-    off = p_center - d.subtree_com[sp.trunk_body]
-    jacp = cdof[None, None, :, 3:] + jnp.cross(cdof[None, None, :, :3], off[:, :, None, :])
+    jacp = _point_jacp(d, sp, p_center)
     mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, None, :, None]
     g = jnp.sum(jacp * mask * normal, axis=-1)
     D = jnp.diag(joint_damping) + jnp.einsum("fc,fci,fcj->ij", c_contact, g, g)
