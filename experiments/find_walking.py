@@ -47,16 +47,10 @@ def main(argv=None):
                                    f" --xla_force_host_platform_device_count={args.cpu_devices}")
     from reflex_mjx import optimize, params
 
-    import json
     import time
-    extra_options = []
-    for it in args.set:
-        k, v = it.split("=", 1)
-        try:
-            v = json.loads(v)
-        except json.JSONDecodeError:
-            pass
-        extra_options.append((k, v))
+
+    from reflex_mjx.cli import _parse_sets
+    extra_options = list(_parse_sets(args.set).items())
     t_start = time.time()
     table = params.default_table()
     start = params.load(args.start) if args.start else table.nominal

@@ -271,7 +271,7 @@ def _sensors(env: Env, d: mjx.Data, mus_out: muscle.MtuOutput, cout: contact.Con
         pitch * ones, dpitch * ones, roll_l * side, droll_l * side,
         phi[:, constants.HIP_ABD], phid[:, constants.HIP_ABD], d_com, v_com,
     ], -1)
-    return long_s, mid_s, short_s, load, com, vcom, pitch
+    return long_s, mid_s, short_s, load, com, f, pitch
 
 
 # ---------------------------------------------------------------------------
@@ -482,7 +482,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
 
     # ---- sensors through the delay lines (read slot i, then overwrite it)
     foot_center = jnp.mean(pc, axis=1)
-    long_s, mid_s, short_s, load, com, _, _ = _sensors(
+    long_s, mid_s, short_s, load, com, heading, _ = _sensors(
         env, d, mout, cout, phi, phid, foot_center)
     long_d = delay.read(s.buf_long, s.i)
     mid_d = delay.read(s.buf_mid, s.i)
@@ -525,9 +525,8 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
     contact_now = (load > cfg.steady.contact_threshold).astype(dtype)
     top = d.site_xpos[sp.trunk_top_site]
     legs = d.site_xpos[np.array(sp.edge_sites)]
-    fwd = _trunk_angles(d, sp)[4]  # heading frame of the steady test
     sstate = steady.update(s.steady, contact_now, top, legs, com[:2], t, dt, cfg.steady,
-                           heading=fwd[:2])
+                           heading=heading[:2])
     seg_h = contact.height(legs[:, :2], phys.ground)  # hips and knees
     trunk_h = contact.height(d.xipos[sp.trunk_body], phys.ground)
     ok = (joints.joints_in_range(phi, cfg.fall)
