@@ -3,10 +3,7 @@
 # usage: bash benchmarks/gpu_latency.sh OUTDIR      (writes OUTDIR/gpu_levers.jsonl, gpu_curve.jsonl)
 set -u
 out=$1
-python3 -m pip install -q --no-index --no-deps --target /tmp/site .whl/*.whl 2>/dev/null
-export PYTHONPATH=/tmp/site:$PWD
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
-python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
+source benchmarks/gpu_setup.sh
 b() { python3 -m reflex_mjx.cli bench --device gpu --batch 64 --duration 2 --repeats 3 "$@" \
       2>&1 | grep '^{\|rror' ; }
 lev() { echo "== $1" >&2; shift; "$@" | sed "s/^{/{\"lever\": \"$LEVER\", /" >> "$out/gpu_levers.jsonl"; }

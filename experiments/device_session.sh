@@ -3,9 +3,7 @@
 # usage: bash experiments/device_session.sh OUTDIR WALL_S START POPSIZE RUNS ROBUST [find_walking flags]
 set -u
 out=$1; wall=$2; start=$3; pop=$4; runs=$5; robust=$6; shift 6
-python3 -m pip install -q --no-index --no-deps --target /tmp/site .whl/*.whl 2>/dev/null
-export PYTHONPATH=/tmp/site:$PWD
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
+source benchmarks/gpu_setup.sh
 python3 -u experiments/find_walking.py --out "$out/walk_gpu" --start "$start" --popsize "$pop" \
   --runs "$runs" --restart none --robust "$robust" --sigma 0.01 --seed 31 --stages 20:1000 \
   --max-wall-s "$wall" "$@" 2>&1 | grep -v "import warp\|import mujoco_warp" > "$out/walk_gpu.log"

@@ -29,7 +29,7 @@ import numpy as np
 
 from reflex_mjx import constants, contact, cost, delay, energy, joints, model, muscle
 from reflex_mjx import params as params_lib
-from reflex_mjx import reflex, steady
+from reflex_mjx import reflex, rigid, steady
 from reflex_mjx.model import mjx
 from reflex_mjx.types import Array, static_field, struct
 
@@ -50,7 +50,13 @@ class SimConfig:
         maps the foot forces to joint space with the feet's own Jacobians;
         "mjx" runs the full ``mjx.fwd_position``/``fwd_velocity`` and
         ``xfrc_accumulate`` (the reference path; the two agree to float
-        rounding, tests/test_sim.py).
+        rounding, tests/test_sim.py); "fused" computes the same rigid-body
+        quantities with :mod:`reflex_mjx.rigid` (scalar arithmetic unrolled
+        over the tree, which XLA fuses into few kernels) and solves the
+        tree-sparse system without MJX's dense factorisation.
+      fused_stages: the fused pipeline materialises each stage (tree level,
+        elimination group) behind an optimisation barrier, so that XLA does
+        not re-compute shared scalar chains inside every consumer.
     """
 
     dt: float = static_field(default=0.0005)
@@ -65,9 +71,10 @@ class SimConfig:
     cost: cost.CostConfig = static_field(default=cost.CostConfig())
     initial_height: str = static_field(default="stance")
     pipeline: str = static_field(default="lean")
+    fused_stages: bool = static_field(default=True)
 
 
-PIPELINES = ("lean", "mjx")
+PIPELINES = ("lean", "mjx", "fused")
 
 
 @struct
@@ -114,6 +121,7 @@ class Env:
     n_long: int = static_field()
     n_mid: int = static_field()
     n_short: int = static_field()
+    tree: rigid.Tree | None = static_field(default=None)
 
 
 def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
@@ -126,7 +134,7 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
     if cfg.stance_leg not in constants.SIDES:
         raise ValueError(f"stance_leg must be 'l' or 'r', got {cfg.stance_leg!r}")
     m = model.load_mj_model(mjcf, dt=cfg.dt)
-    if cfg.pipeline == "lean":
+    if cfg.pipeline in ("lean", "fused"):
         _check_lean(m)
     ro = cfg.reflex
     return Env(
@@ -137,6 +145,7 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
         n_long=delay.n_steps(ro.delay_long, cfg.dt),
         n_mid=delay.n_steps(ro.delay_mid, cfg.dt),
         n_short=delay.n_steps(ro.delay_short, cfg.dt),
+        tree=rigid.Tree(m, cfg.fused_stages) if cfg.pipeline == "fused" else None,
     )
 
 
@@ -153,8 +162,8 @@ def _check_lean(m) -> None:
     if np.any(m.body_gravcomp) or m.opt.density or m.opt.viscosity:
         bad.append("gravity compensation or fluid forces")
     if bad:
-        raise ValueError("pipeline='lean' needs a model without " + ", ".join(bad)
-                         + "; use pipeline='mjx'")
+        raise ValueError("pipelines 'lean' and 'fused' need a model without "
+                         + ", ".join(bad) + "; use pipeline='mjx'")
 
 
 @struct
@@ -359,16 +368,20 @@ def init_state(env: Env, pvec: Array, phys: PhysParams) -> SimState:
 # ---------------------------------------------------------------------------
 # one step
 # ---------------------------------------------------------------------------
-def _forward(env: Env, d: mjx.Data) -> mjx.Data:
-    """Position- and velocity-dependent quantities of the rigid bodies."""
+def _forward(env: Env, d: mjx.Data) -> tuple[mjx.Data, rigid.Kin | None]:
+    """Position- and velocity-dependent quantities of the rigid bodies (and, for
+    the fused pipeline, their scalar form)."""
     mx = env.mx
     if env.cfg.pipeline == "mjx":
-        return mjx.fwd_velocity(mx, mjx.fwd_position(mx, d))
+        return mjx.fwd_velocity(mx, mjx.fwd_position(mx, d)), None
+    if env.cfg.pipeline == "fused":
+        kin = rigid.forward(env.tree, d.qpos, d.qvel)
+        return d.replace(**rigid.arrays(kin, d.qpos.dtype)), kin
     d = mjx.kinematics(mx, d)
     d = mjx.com_pos(mx, d)
     d = mjx.crb(mx, d)
     d = mjx.com_vel(mx, d)
-    return mjx.rne(mx, d)
+    return mjx.rne(mx, d), None
 
 
 def _point_jacp(d: mjx.Data, spec: model.ModelSpec, points: Array) -> Array:
@@ -393,7 +406,8 @@ def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array) -> Arr
 
 
 def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
-                    normal: Array, joint_damping: Array) -> mjx.Data:
+                    normal: Array, joint_damping: Array, kin: rigid.Kin | None = None
+                    ) -> mjx.Data:
     """Semi-implicit Euler with the stiff damping terms taken implicitly.
 
     Solves (M + dt D) qacc = qfrc_smooth, where D = diag(joint-stop damping)
@@ -412,6 +426,8 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
         qfrc = (d.qfrc_applied - d.qfrc_bias
                 + _foot_wrench_qfrc(env, d, d.xfrc_applied[feet, :3],
                                     d.xfrc_applied[feet, 3:]))
+    if kin is not None:
+        return _fused_euler(env, d, kin, qfrc, p_center, c_contact, normal, joint_damping)
     # point Jacobians of the 4 lumped contact centres, projected on n: (2, 2, nv)
     jacp = _point_jacp(d, sp, p_center)
     mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, None, :, None]
@@ -421,6 +437,35 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
     qacc = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(A), qfrc)
     d = d.replace(qfrc_smooth=qfrc, qacc_smooth=qacc, qacc=qacc)
     return mjx.euler(mx, d)
+
+
+def _fused_euler(env: Env, d: mjx.Data, kin: rigid.Kin, qfrc: Array, p_center: Array,
+                 c_contact: Array, normal: Array, joint_damping: Array) -> mjx.Data:
+    """:func:`_implicit_euler` in scalar form: A = M + dt D assembled on the tree's
+    sparsity pattern (the contact terms only couple dofs that move the foot,
+    which are ancestors of one another), solved by L^T D L, then Euler."""
+    t, sp, dt = env.tree, env.spec, env.cfg.dt
+    A = dict(kin.M)
+    for i in range(constants.QVEL_HINGE0, t.nv):
+        A[(i, i)] = A[(i, i)] + dt * joint_damping[i]
+    c = kin.subtree_com[sp.trunk_body]
+    n = (normal[0], normal[1], normal[2])
+    for f in range(2):
+        dofs = [i for i in range(t.nv) if sp.foot_dofs[f][i]]
+        for k in range(p_center.shape[1]):
+            off = rigid.vsub((p_center[f, k, 0], p_center[f, k, 1], p_center[f, k, 2]), c)
+            g = {i: rigid.dot(rigid.vadd(kin.cdof[i][1], rigid.cross(kin.cdof[i][0], off)), n)
+                 for i in dofs}
+            w = dt * c_contact[f, k]
+            for i in dofs:
+                wi = w * g[i]
+                for j in t.ancestors(i):
+                    A[(i, j)] = A[(i, j)] + wi * g[j]
+    qacc = rigid.solve(t, A, [qfrc[i] for i in range(t.nv)])
+    qpos, qvel = rigid.integrate(t, d.qpos, d.qvel, qacc, dt)
+    qacc = rigid.stack(qacc)
+    return d.replace(qfrc_smooth=qfrc, qacc_smooth=qacc, qacc=qacc, qpos=qpos, qvel=qvel,
+                     time=d.time + dt)
 
 
 @struct
@@ -458,7 +503,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
     d0 = s.data
     dtype = d0.qpos.dtype
 
-    d = _forward(env, d0)
+    d, kin = _forward(env, d0)
     phi, phid = _leg_angles(d)
 
     # ---- ground contact (SG2013 Sec. II-B)
@@ -518,7 +563,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
         lim_damping.reshape(-1))
 
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
-    d = _implicit_euler(env, d, pc, cout.damping, phys.ground.normal, damping)
+    d = _implicit_euler(env, d, pc, cout.damping, phys.ground.normal, damping, kin)
 
     # ---- gait bookkeeping and fall detection (on the state at the step start)
     t = d0.time

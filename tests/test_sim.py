@@ -166,3 +166,27 @@ def test_lean_pipeline_matches_mjx_reference(phys):
     assert int(out["lean"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
     with pytest.raises(ValueError, match="pipeline"):
         sim.make_env(sim.with_options(sim.SimConfig(), pipeline="fast"))
+
+
+def test_fused_pipeline_matches_mjx_reference(phys):
+    """The fused rigid-body pipeline (reflex_mjx.rigid) and the reference path agree
+    on a 2 s walk of the shipped gait.
+
+    Tolerance: the two compute the same dynamics with differently ordered float32
+    arithmetic, and the contact/stance switches of a walker amplify rounding. On
+    this gait the reference path itself moves by 5e-5 (distance) to 9e-4 (energy,
+    CoT) relative between float32 and float64 (benchmarks/RESULTS.md), and the
+    fused path stays within that spread of it; 5e-3 relative leaves room for other
+    CPUs' rounding and is still 5x below the 0.5 ms time-step error (2.5 %)."""
+    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
+    n = sim.n_steps_for(2.0, 5e-4)
+    out = {}
+    for pipe in ("fused", "mjx"):
+        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
+        out[pipe] = jax.jit(lambda p, e=e: sim.evaluate(e, p, phys, n))(pv)
+    assert not bool(out["fused"]["fell"]) and not bool(out["mjx"]["fell"])
+    for k in ("distance_m", "energy_J", "cot", "final_com"):
+        np.testing.assert_allclose(np.asarray(out["fused"][k]), np.asarray(out["mjx"][k]),
+                                   rtol=5e-3, atol=2e-2 if k != "energy_J" else 0.0,
+                                   err_msg=k)
+    assert int(out["fused"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
