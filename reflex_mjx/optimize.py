@@ -133,9 +133,10 @@ def pad_to(n: int, k: int) -> int:
 
 
 def default_unroll() -> int:
-    """Scan unroll factor: 2 on CPU (never slower there, faster under load), 1 on
-    accelerators."""
-    return 2 if jax.default_backend() == "cpu" else 1
+    """Scan unroll factor: 1. With the fused step, unrolling doubles the CPU
+    compile time (past the 30 s budget) for no measured gain
+    (benchmarks/RESULTS.md); on GPUs it bought 6 % at 19 s more compile."""
+    return 1
 
 
 def default_chunk() -> int | None:

@@ -48,9 +48,12 @@ def materialize(x, on: bool = True):
     """Stack the traced scalars of a nested tuple/list/dict into one array behind
     an optimisation barrier and hand them back as slices of it.
 
-    This is a stage boundary: XLA computes the stage in one kernel and does not
-    re-compute (duplicate) its expressions inside every later consumer, which
-    it would otherwise do for cheap scalar chains."""
+    This is a stage boundary: XLA computes the stage in one or two kernels and
+    does not re-compute (duplicate) its expressions inside every later consumer,
+    which it would otherwise do for cheap scalar chains. Differentiable (the
+    barrier is an identity). Laying the stage array out (value, batch) with a
+    ``custom_vmap`` rule instead of vmap's (batch, value) measured no faster
+    on CPU and compiled 20 % slower."""
     if not on:
         return x
     leaves, treedef = jax.tree.flatten(x)
@@ -327,15 +330,15 @@ def _stack(x, dtype):
     return jnp.asarray(x, dtype)
 
 
-def stack(xs: list) -> Array:
-    """``jnp.stack(xs)`` built from concatenates of at most 8 operands, which
-    XLA:CPU fuses with their producers (a wider one it does not)."""
+def stack(xs: list, axis: int = 0) -> Array:
+    """``jnp.stack(xs, axis)`` built from concatenates of at most 8 operands,
+    which XLA:CPU fuses with their producers (a wider one it does not)."""
     if len(xs) <= 8:
-        return jnp.stack(xs)
-    parts = [jnp.stack(xs[i:i + 8]) for i in range(0, len(xs), 8)]
+        return jnp.stack(xs, axis)
+    parts = [jnp.stack(xs[i:i + 8], axis) for i in range(0, len(xs), 8)]
     while len(parts) > 8:
-        parts = [jnp.concatenate(parts[i:i + 8]) for i in range(0, len(parts), 8)]
-    return jnp.concatenate(parts)
+        parts = [jnp.concatenate(parts[i:i + 8], axis) for i in range(0, len(parts), 8)]
+    return jnp.concatenate(parts, axis)
 
 
 def forward(tree: Tree, qpos: Array, qvel: Array) -> Kin:
@@ -351,6 +354,20 @@ def forward(tree: Tree, qpos: Array, qvel: Array) -> Kin:
     xpos, xmat, xipos, ximat = [_Z3] * nb, [_I3] * nb, [_Z3] * nb, [_I3] * nb
     anchor, axis = [None] * t.nv, [None] * t.nv  # world anchor / hinge axis per dof
     dof_free = [None] * t.nv  # ("lin", k) / ("rot", k) for free-joint dofs
+    # stage 0: every transcendental of the kinematics (XLA gives each shared
+    # expensive scalar a kernel of its own unless they are stacked together)
+    trig = {}
+    for b in range(1, nb):
+        for jn in t.joints[b]:
+            a = jn["qadr"]
+            if jn["free"]:
+                qw, qx, qy, qz = q[a + 3], q[a + 4], q[a + 5], q[a + 6]
+                n = jnp.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+                trig[a] = 1.0 / jnp.where(n > 0, n, 1.0)
+            else:
+                ang = sub(q[a], jn["q0"])
+                trig[a] = (jnp.cos(ang), jnp.sin(ang))
+    trig = materialize(trig, t.stages)
     for level in t.levels:  # one stage per tree level
         for b in level:
             p = t.parent[b]
@@ -361,8 +378,7 @@ def forward(tree: Tree, qpos: Array, qvel: Array) -> Kin:
                 if jn["free"]:
                     pos = (q[a], q[a + 1], q[a + 2])
                     qw, qx, qy, qz = q[a + 3], q[a + 4], q[a + 5], q[a + 6]
-                    n = jnp.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-                    inv = 1.0 / jnp.where(n > 0, n, 1.0)
+                    inv = trig[a]
                     R = quat_to_mat((qw * inv, qx * inv, qy * inv, qz * inv))
                     for k in range(6):
                         anchor[jn["dadr"] + k] = pos
@@ -371,8 +387,7 @@ def forward(tree: Tree, qpos: Array, qvel: Array) -> Kin:
                 else:
                     anc = vadd(pos, matvec(R, jn["pos"]))
                     ax = matvec(R, jn["axis"])
-                    ang = sub(q[a], jn["q0"])
-                    R = matmul(R, axis_angle_mat(jn["axis"], jnp.cos(ang), jnp.sin(ang)))
+                    R = matmul(R, axis_angle_mat(jn["axis"], *trig[a]))
                     pos = vsub(anc, matvec(R, jn["pos"]))
                     anchor[jn["dadr"]], axis[jn["dadr"]] = anc, ax
             xpos[b], xmat[b] = pos, R
@@ -465,11 +480,8 @@ def forward(tree: Tree, qpos: Array, qvel: Array) -> Kin:
         cfrc, crb = materialize((cfrc, crb), t.stages)
     qfrc_bias = [sdot(cdof[i], cfrc[t.dof_body[i]]) for i in range(t.nv)]
 
-    M = {}
-    for i in range(t.nv):
-        f = inert_mul(crb[t.dof_body[i]], cdof[i])
-        for j in t.ancestors(i):
-            M[(i, j)] = sdot(cdof[j], f)
+    f = materialize([inert_mul(crb[t.dof_body[i]], cdof[i]) for i in range(t.nv)], t.stages)
+    M = {(i, j): sdot(cdof[j], f[i]) for i in range(t.nv) for j in t.ancestors(i)}
     qfrc_bias, M = materialize((qfrc_bias, M), t.stages)
 
     return Kin(xpos=xpos, xmat=xmat, xipos=xipos, ximat=ximat, subtree_com=subtree_com,
@@ -480,7 +492,7 @@ def arrays(kin: Kin, dtype) -> dict:
     """The MJX Data fields that :func:`forward` computes, as arrays."""
     return dict(
         xpos=_stack(tuple(kin.xpos), dtype), xmat=_stack(tuple(kin.xmat), dtype),
-        xipos=_stack(tuple(kin.xipos), dtype), ximat=_stack(tuple(kin.ximat), dtype),
+        xipos=_stack(tuple(kin.xipos), dtype),
         subtree_com=_stack(tuple(kin.subtree_com), dtype),
         site_xpos=_stack(tuple(kin.site_xpos), dtype),
         cdof=_stack(tuple(a + b for a, b in kin.cdof), dtype),
@@ -502,12 +514,14 @@ def solve(tree: Tree, A: dict, b: list) -> list:
     reverse-order L^T D L factorisation (no fill-in). Dofs of the same height
     in the tree (e.g. the two ankles) are eliminated in one stage."""
     t = tree
-    L = dict(A)
+    L = materialize(dict(A), t.stages)
+    inv = [None] * t.nv
     for group in t.dof_by_height:  # leaves first: row k is final once its
-        for k in group:            # descendants are eliminated
-            inv = 1.0 / L[(k, k)]
+        for k, v in zip(group, materialize([1.0 / L[(k, k)] for k in group], t.stages)):
+            inv[k] = v             # descendants are eliminated
+        for k in group:
             for i in t.ancestors(k)[1:]:
-                tmp = mul(L[(k, i)], inv)
+                tmp = mul(L[(k, i)], inv[k])
                 for j in t.ancestors(i):
                     L[(i, j)] = sub(L[(i, j)], mul(tmp, L[(k, j)]))
                 L[(k, i)] = tmp
@@ -518,7 +532,7 @@ def solve(tree: Tree, A: dict, b: list) -> list:
             for j in t.ancestors(i)[1:]:
                 x[j] = sub(x[j], mul(L[(i, j)], x[i]))
         x = materialize(x, t.stages)
-    x = [x[i] / L[(i, i)] for i in range(t.nv)]
+    x = [mul(x[i], inv[i]) for i in range(t.nv)]
     for group in t.dof_by_depth:  # x <- L^-1 x (root first)
         for i in group:
             for j in t.ancestors(i)[1:]:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -45,18 +46,24 @@ class SimConfig:
       muscle, reflex, contact, fall, energy, steady, cost: option structs.
       initial_height: "stance" (stance foot just touches, F.3) or "lowest" (the
         lowest contact point of either foot touches).
-      pipeline: "lean" (default) runs only the MJX stages this model needs
+      pipeline: "fused" (default; the environment variable REFLEX_MJX_PIPELINE
+        changes the default, e.g. to "lean" for half the compile time) computes the rigid-body quantities with
+        :mod:`reflex_mjx.rigid` (scalar arithmetic unrolled over the tree,
+        which XLA fuses into few kernels) and solves the tree-sparse system
+        without MJX's dense factorisation; "lean" runs only the MJX stages
+        this model needs
         (kinematics, COM, composite inertia, COM velocities, bias forces) and
         maps the foot forces to joint space with the feet's own Jacobians;
         "mjx" runs the full ``mjx.fwd_position``/``fwd_velocity`` and
         ``xfrc_accumulate`` (the reference path; the two agree to float
-        rounding, tests/test_sim.py); "fused" computes the same rigid-body
-        quantities with :mod:`reflex_mjx.rigid` (scalar arithmetic unrolled
-        over the tree, which XLA fuses into few kernels) and solves the
-        tree-sparse system without MJX's dense factorisation.
-      fused_stages: the fused pipeline materialises each stage (tree level,
-        elimination group) behind an optimisation barrier, so that XLA does
-        not re-compute shared scalar chains inside every consumer.
+        rounding; the fused path agrees within the float32/float64 spread
+        of the reference, tests/test_sim.py).
+      fused_stages: True makes the fused pipeline materialise each stage (tree
+        level, elimination group) behind an optimisation barrier, so that XLA
+        does not re-compute shared scalar chains inside every consumer; False
+        leaves the whole step to XLA's fusion; "auto" (default) is True on
+        CPU and False on accelerators, the faster of the two on each
+        (benchmarks/RESULTS.md).
     """
 
     dt: float = static_field(default=0.0005)
@@ -70,8 +77,8 @@ class SimConfig:
     steady: steady.SteadyOptions = static_field(default=steady.SteadyOptions())
     cost: cost.CostConfig = static_field(default=cost.CostConfig())
     initial_height: str = static_field(default="stance")
-    pipeline: str = static_field(default="lean")
-    fused_stages: bool = static_field(default=True)
+    pipeline: str = static_field(default=os.environ.get("REFLEX_MJX_PIPELINE", "fused"))
+    fused_stages: bool | str = static_field(default="auto")
 
 
 PIPELINES = ("lean", "mjx", "fused")
@@ -131,6 +138,8 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
         raise ValueError(f"dt must be positive, got {cfg.dt}")
     if cfg.pipeline not in PIPELINES:
         raise ValueError(f"pipeline must be one of {PIPELINES}, got {cfg.pipeline!r}")
+    if cfg.fused_stages not in (True, False, "auto"):
+        raise ValueError(f"fused_stages must be true, false or 'auto', got {cfg.fused_stages!r}")
     if cfg.stance_leg not in constants.SIDES:
         raise ValueError(f"stance_leg must be 'l' or 'r', got {cfg.stance_leg!r}")
     m = model.load_mj_model(mjcf, dt=cfg.dt)
@@ -145,8 +154,14 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
         n_long=delay.n_steps(ro.delay_long, cfg.dt),
         n_mid=delay.n_steps(ro.delay_mid, cfg.dt),
         n_short=delay.n_steps(ro.delay_short, cfg.dt),
-        tree=rigid.Tree(m, cfg.fused_stages) if cfg.pipeline == "fused" else None,
+        tree=rigid.Tree(m, _fused_stages(cfg)) if cfg.pipeline == "fused" else None,
     )
+
+
+def _fused_stages(cfg: SimConfig) -> bool:
+    if cfg.fused_stages == "auto":
+        return jax.default_backend() == "cpu"
+    return bool(cfg.fused_stages)
 
 
 def _check_lean(m) -> None:
@@ -275,7 +290,7 @@ def _sensors(env: Env, d: mjx.Data, mus_out: muscle.MtuOutput, cout: contact.Con
     mid_s = jnp.stack([F[:, mi["VAS"]], phi[:, constants.KNEE], phid[:, constants.KNEE],
                        stance], -1)
     ones = jnp.ones(2, d.qpos.dtype)
-    short_s = jnp.stack([
+    short_s = rigid.stack([  # 13 signals: a fusible stack
         F[:, mi["HAM"]], F[:, mi["GLU"]], lam[:, mi["HFL"]], lam[:, mi["HAM"]], load,
         pitch * ones, dpitch * ones, roll_l * side, droll_l * side,
         phi[:, constants.HIP_ABD], phid[:, constants.HIP_ABD], d_com, v_com,

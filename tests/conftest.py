@@ -14,11 +14,18 @@ mistakes that implicit broadcasting can hide are caught by value tests instead
 
 from __future__ import annotations
 
-import jax
-import numpy as np
-import pytest
+import os
 
-from reflex_mjx import contact, model, muscle, params
+# The suite runs on the lean MJX pipeline, which compiles in half the time of the
+# default fused one; the fused pipeline has its own tests (test_rigid.py, the
+# rollout comparison in test_sim.py, the shipped gait in test_walk.py).
+os.environ.setdefault("REFLEX_MJX_PIPELINE", "lean")
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from reflex_mjx import contact, model, muscle, params  # noqa: E402
 
 
 @pytest.fixture(scope="session")

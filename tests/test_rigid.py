@@ -16,6 +16,25 @@ def setup():
     return m, mjx.put_model(m), rigid.Tree(m)
 
 
+@pytest.fixture(scope="module")
+def fused_forward(setup):
+    """One compiled fused forward pass for every state of the module."""
+    tree = setup[2]
+
+    @jax.jit
+    def fused(qp, qv):
+        kin = rigid.forward(tree, qp, qv)
+        return rigid.arrays(kin, jnp.float32), rigid.mass_matrix(tree, kin, jnp.float32)
+    return fused
+
+
+@jax.jit
+def _mjx_forward(mx, qpos, qvel):
+    d = mjx.make_data(mx).replace(qpos=qpos, qvel=qvel)
+    d = mjx.fwd_velocity(mx, mjx.fwd_position(mx, d))
+    return d, mjx.full_m(mx, d)
+
+
 def _random_state(m, seed):
     rng = np.random.default_rng(seed)
     qpos = np.zeros(m.nq)
@@ -27,25 +46,18 @@ def _random_state(m, seed):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_forward_quantities_match_mjx(setup, seed):
+def test_forward_quantities_match_mjx(setup, fused_forward, seed):
     """Kinematics, COM, cdof, cvel, M and the bias force of random states (tumbling
     trunk, bent joints, fast rotations) equal MJX's to float32 rounding."""
     m, mx, tree = setup
     qpos, qvel = _random_state(m, seed)
-    d = mjx.make_data(mx).replace(qpos=jnp.asarray(qpos), qvel=jnp.asarray(qvel))
-    d = mjx.fwd_velocity(mx, mjx.fwd_position(mx, d))
-
-    @jax.jit
-    def fused(qp, qv):
-        kin = rigid.forward(tree, qp, qv)
-        return rigid.arrays(kin, jnp.float32), rigid.mass_matrix(tree, kin, jnp.float32)
-
-    arr, M = fused(jnp.asarray(qpos), jnp.asarray(qvel))
+    d, ref_m = _mjx_forward(mx, jnp.asarray(qpos), jnp.asarray(qvel))
+    arr, M = fused_forward(jnp.asarray(qpos), jnp.asarray(qvel))
     for k, v in arr.items():
         ref = np.asarray(getattr(d, k))
         scale = max(1.0, float(np.max(np.abs(ref))))
         np.testing.assert_allclose(np.asarray(v), ref, atol=2e-5 * scale, err_msg=k)
-    ref_m = np.asarray(mjx.full_m(mx, d))
+    ref_m = np.asarray(ref_m)
     np.testing.assert_allclose(np.asarray(M), ref_m, atol=2e-5 * np.max(np.abs(ref_m)))
 
 
@@ -99,3 +111,17 @@ def test_stage_stacks_stay_narrow():
     widths = [line.count("tensor<") - 1 for line in hlo.splitlines()
               if "concatenate" in line]
     assert widths and max(widths) <= 8
+
+
+def test_fused_forward_is_differentiable(setup):
+    """Gradients pass the stage barriers: d(0.5 qd^T M qd)/d qd = M qd."""
+    m, _, tree = setup
+    qpos, qvel = _random_state(m, 3)
+
+    def kinetic(qv):
+        kin = rigid.forward(tree, jnp.asarray(qpos), qv)
+        M = rigid.mass_matrix(tree, kin, jnp.float32)
+        return 0.5 * qv @ M @ qv, M
+
+    g, M = jax.jit(jax.grad(kinetic, has_aux=True))(jnp.asarray(qvel))
+    np.testing.assert_allclose(np.asarray(g), np.asarray(M) @ qvel, rtol=1e-4, atol=1e-4)

@@ -140,37 +140,45 @@ def test_slope_contact_ground_normal(phys, nominal):
     assert abs(h[1].min()) < 1e-5
 
 
-def test_lean_pipeline_matches_mjx_reference(phys):
-    """The fast path (lean MJX stages, foot Jacobians) and the reference path
+@pytest.fixture(scope="module")
+def walk_2s(phys):
+    """2 s walks of the shipped gait on each pipeline (and lean with unroll 2)."""
+    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
+    n = sim.n_steps_for(2.0, 5e-4)
+    out = {}
+    for pipe, unroll in (("lean", 1), ("mjx", 1), ("lean", 2), ("fused", 1)):
+        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
+        out[pipe, unroll] = jax.jit(
+            lambda p, e=e, u=unroll: sim.evaluate(e, p, phys, n, unroll=u))(pv)
+    return out
+
+
+def test_lean_pipeline_matches_mjx_reference(walk_2s):
+    """The lean path (lean MJX stages, foot Jacobians) and the reference path
     (full mjx.fwd_position/fwd_velocity + xfrc_accumulate) agree on a 2 s walk.
 
     Tolerance: both compute the same quantities in float32 with reordered sums,
     so they may differ by rounding, which a walker amplifies; 1e-3 relative on
     distance, energy and CoT over 2 s is far below the 0.5 ms time-step error
     (2.5 % in distance, benchmarks/RESULTS.md)."""
-    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
-    n = sim.n_steps_for(2.0, 5e-4)
-    out = {}
-    for pipe, unroll in (("lean", 1), ("mjx", 1), ("lean", 2)):
-        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
-        out[pipe, unroll] = jax.jit(
-            lambda p, e=e, u=unroll: sim.evaluate(e, p, phys, n, unroll=u))(pv)
-    out["lean"], out["mjx"] = out["lean", 1], out["mjx", 1]
+    out = {"lean": walk_2s["lean", 1], "mjx": walk_2s["mjx", 1]}
     assert not bool(out["lean"]["fell"]) and not bool(out["mjx"]["fell"])
     for k in ("distance_m", "energy_J", "cot"):
         np.testing.assert_allclose(np.asarray(out["lean"][k]), np.asarray(out["mjx"][k]),
                                    rtol=1e-3, atol=1e-4)
-        # scan unrolling (the CPU default of the optimizer) changes nothing
-        np.testing.assert_allclose(np.asarray(out["lean", 2][k]), np.asarray(out["lean"][k]),
-                                   rtol=1e-5, atol=1e-6)
+        # scan unrolling changes nothing
+        np.testing.assert_allclose(np.asarray(walk_2s["lean", 2][k]),
+                                   np.asarray(out["lean"][k]), rtol=1e-5, atol=1e-6)
     assert int(out["lean"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
     with pytest.raises(ValueError, match="pipeline"):
         sim.make_env(sim.with_options(sim.SimConfig(), pipeline="fast"))
+    with pytest.raises(ValueError, match="fused_stages"):
+        sim.make_env(sim.with_options(sim.SimConfig(), fused_stages="yes"))
 
 
-def test_fused_pipeline_matches_mjx_reference(phys):
-    """The fused rigid-body pipeline (reflex_mjx.rigid) and the reference path agree
-    on a 2 s walk of the shipped gait.
+def test_fused_pipeline_matches_mjx_reference(walk_2s):
+    """The fused rigid-body pipeline (reflex_mjx.rigid, the package default) and the
+    reference path agree on a 2 s walk of the shipped gait.
 
     Tolerance: the two compute the same dynamics with differently ordered float32
     arithmetic, and the contact/stance switches of a walker amplify rounding. On
@@ -178,12 +186,7 @@ def test_fused_pipeline_matches_mjx_reference(phys):
     CoT) relative between float32 and float64 (benchmarks/RESULTS.md), and the
     fused path stays within that spread of it; 5e-3 relative leaves room for other
     CPUs' rounding and is still 5x below the 0.5 ms time-step error (2.5 %)."""
-    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
-    n = sim.n_steps_for(2.0, 5e-4)
-    out = {}
-    for pipe in ("fused", "mjx"):
-        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
-        out[pipe] = jax.jit(lambda p, e=e: sim.evaluate(e, p, phys, n))(pv)
+    out = {"fused": walk_2s["fused", 1], "mjx": walk_2s["mjx", 1]}
     assert not bool(out["fused"]["fell"]) and not bool(out["mjx"]["fell"])
     for k in ("distance_m", "energy_J", "cot", "final_com"):
         np.testing.assert_allclose(np.asarray(out["fused"][k]), np.asarray(out["mjx"][k]),

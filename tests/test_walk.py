@@ -3,16 +3,17 @@
 import numpy as np
 import pytest
 
-from reflex_mjx import api, params
+from reflex_mjx import api, params, sim
 
 WALK = params.ASSETS / "params" / "walk_1p3.toml"
+FUSED = sim.with_options(sim.SimConfig(), pipeline="fused")  # the package default
 
 
 @pytest.mark.slow
 def test_shipped_parameters_walk_20_s_steadily_at_1p3():
     """What `reflex-mjx simulate --params assets/params/walk_1p3.toml --duration 20`
     must show: the full 20 s, the paper's steady-gait test, 1.3 +- 0.1 m/s forward."""
-    res = api.simulate(str(WALK), duration=20.0, record_every=0)
+    res = api.simulate(str(WALK), duration=20.0, record_every=0, cfg=FUSED)
     s = res.summary
     assert not s["fell"]
     assert s["steady"] and s["n_steady_steps"] >= 6
@@ -34,6 +35,6 @@ def test_shipped_gait_is_steady_from_perturbed_initial_states():
     vec = params.load(WALK)
     off = optimize.replica_offsets(table, 4, 0.01, seed=7)
     pop = np.clip(vec[None] + off, table.lo, table.hi)
-    out = api.simulate_batch(pop, duration=20.0)
+    out = api.simulate_batch(pop, duration=20.0, cfg=FUSED)
     assert not np.any(np.asarray(out["fell"]))
     assert np.all(np.asarray(out["steady"]))
