@@ -133,9 +133,9 @@ def pad_to(n: int, k: int) -> int:
 
 
 def default_unroll() -> int:
-    """Scan unroll factor: 1. With the fused step, unrolling doubles the CPU
-    compile time (past the 30 s budget) for no measured gain
-    (benchmarks/RESULTS.md); on GPUs it bought 6 % at 19 s more compile."""
+    """Scan unroll factor: 1. With the fused step, unroll 2 raises the CPU compile
+    time past the 30 s budget for no gain beyond the run-to-run spread
+    (benchmarks/RESULTS.md); on GPUs unroll 4 bought 6 % at 19 s more compile."""
     return 1
 
 
