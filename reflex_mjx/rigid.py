@@ -16,10 +16,17 @@ at the subtree COM of the root body), from the arrays of an ``mujoco.MjModel``:
 
 Everything is unrolled over the bodies and dofs at trace time, and each
 quantity is a scalar (a 0-d array per walker), so under ``vmap`` every
-operation is an element-wise operation on a (batch,) vector. XLA fuses such a
-program into few, large kernels, where MJX's generic stages compile to hundreds
-of small ones. Model constants (offsets, masses, inertias, axes) are baked in
-as Python floats and products with structural zeros are dropped while tracing.
+operation is an element-wise operation on a (batch,) vector. Model constants
+(offsets, masses, inertias, axes) are baked in as Python floats and products
+with structural zeros are dropped while tracing.
+
+How XLA compiles it decides the speed. On GPUs its own fusion of the whole
+program is fastest. On CPU it re-computes shared scalar chains inside every
+consumer (26.8 us per walker-step against 11.2 for MJX's stages), so the code
+is cut into stages (tree levels, elimination groups), each stacked behind an
+optimisation barrier (:func:`materialize`), with stacks built from
+concatenates of at most 8 operands, the widest XLA:CPU fuses with their
+producers (7.2 us; benchmarks/RESULTS.md). ``Tree(m, stages=...)`` picks.
 
 Limits: free joints (on bodies attached to the world) and hinge joints only;
 the model constants are static, so gradients with respect to them or a batch
