@@ -47,11 +47,11 @@ class SimConfig:
       initial_height: "stance" (stance foot just touches, F.3) or "lowest" (the
         lowest contact point of either foot touches).
       pipeline: "fused" (default; the environment variable REFLEX_MJX_PIPELINE
-        changes the default, e.g. to "lean" for half the compile time) computes the rigid-body quantities with
-        :mod:`reflex_mjx.rigid` (scalar arithmetic unrolled over the tree,
-        which XLA fuses into few kernels) and solves the tree-sparse system
-        without MJX's dense factorisation; "lean" runs only the MJX stages
-        this model needs
+        changes the default, e.g. to "lean" for half the compile time)
+        computes the rigid-body quantities with :mod:`reflex_mjx.rigid`
+        (scalar arithmetic unrolled over the tree, which XLA fuses into few
+        kernels) and solves the tree-sparse system without MJX's dense
+        factorisation; "lean" runs only the MJX stages this model needs
         (kinematics, COM, composite inertia, COM velocities, bias forces) and
         maps the foot forces to joint space with the feet's own Jacobians;
         "mjx" runs the full ``mjx.fwd_position``/``fwd_velocity`` and
