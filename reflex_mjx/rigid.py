@@ -67,24 +67,10 @@ def materialize(x, on: bool = True):
     idx = [k for k, v in enumerate(leaves) if not _const(v)]
     if not idx:
         return x
-    arr = jax.lax.optimization_barrier(_tree_stack([leaves[k] for k in idx]).reshape(-1))
+    arr = jax.lax.optimization_barrier(stack([leaves[k] for k in idx]))
     for n, k in enumerate(idx):
         leaves[k] = arr[n]
     return jax.tree.unflatten(treedef, leaves)
-
-
-def _tree_stack(xs: list, arity: int = 8):
-    """``jnp.stack`` as a tree of stacks of at most ``arity`` operands (padded
-    with zeros): XLA:CPU fuses a concatenate of up to 8 operands with them, and
-    a wider one not at all (one kernel per operand)."""
-    if len(xs) <= arity:
-        return jnp.stack(xs)
-    groups = []
-    for i in range(0, len(xs), arity):
-        g = list(xs[i:i + arity])
-        g += [jnp.zeros_like(g[0])] * (arity - len(g))
-        groups.append(jnp.stack(g))
-    return _tree_stack(groups, arity)
 
 
 def add(a, b):
@@ -293,9 +279,6 @@ class Tree:
             if b > 0:
                 sub_m[self.parent[b]] += sub_m[b]
         self.subtree_mass = [float(v) for v in sub_m]
-        self.jnt_free = [bool(int(t) == free) for t in m.jnt_type]
-        self.jnt_qadr = [int(a) for a in m.jnt_qposadr]
-        self.jnt_dadr = [int(a) for a in m.jnt_dofadr]
 
         self.depth = [0] * m.nbody
         for b in range(1, m.nbody):
@@ -556,9 +539,9 @@ def integrate(tree: Tree, qpos: Array, qvel: Array, qacc: list, dt: float
     dtype = qpos.dtype
     v = [add(qvel[i], mul(dt, qacc[i])) for i in range(t.nv)]
     q = [qpos[i] for i in range(t.nq)]
-    for j, free in enumerate(t.jnt_free):
-        a, d = t.jnt_qadr[j], t.jnt_dadr[j]
-        if not free:
+    for jn in (jn for body in t.joints for jn in body):
+        a, d = jn["qadr"], jn["dadr"]
+        if not jn["free"]:
             q[a] = q[a] + dt * v[d]
             continue
         for k in range(3):
