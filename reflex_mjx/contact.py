@@ -30,6 +30,7 @@ import math
 
 import jax.numpy as jnp
 
+from reflex_mjx import vec
 from reflex_mjx.types import Array, static_field, struct
 
 
@@ -139,12 +140,12 @@ def ground_from_slope(pitch: float = 0.0, roll: float = 0.0, dtype=jnp.float32) 
 
 def height(p: Array, ground: Ground) -> Array:
     """Signed height of points (..., 3) above the ground plane [m]."""
-    return jnp.sum((p - ground.origin) * ground.normal, axis=-1)
+    return vec.dot(p - ground.origin, ground.normal)
 
 
 def safe_norm(x: Array, axis: int = -1) -> tuple[Array, Array]:
     """(|x|, x/|x|) with zero-safe values and gradients (MJX math.norm trick)."""
-    sq = jnp.sum(x * x, axis=axis, keepdims=True)
+    sq = vec.sum_small(x * x, axis, keepdims=True)
     nz = sq > 0.0
     n = jnp.sqrt(jnp.where(nz, sq, 1.0))
     n = jnp.where(nz, n, 0.0)
@@ -176,7 +177,7 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     n = ground.normal
     # --- normal force per lumped contact (D.1)
     depth = -height(p_center, ground)  # >= 0 penetrating
-    zdot = jnp.sum(v_center * n, axis=-1)  # + leaving the ground
+    zdot = vec.dot(v_center, n)  # + leaving the ground
     if opts.smooth_width > 0.0:
         s = opts.smooth_width * 1e-2
         depth_eff = s * jnp.logaddexp(0.0, depth / s)
@@ -189,7 +190,7 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     fn_pt = jnp.broadcast_to(0.5 * fn[..., None], fn.shape + (2,))  # (2, 2, 2) per point
 
     # --- tangential kinematics of the virtual points
-    vn = jnp.sum(v_virtual * n, axis=-1, keepdims=True)
+    vn = vec.dot(v_virtual, n, keepdims=True)
     v_t = v_virtual - vn * n
     speed, v_dir = safe_norm(v_t)
     contact_pt = jnp.broadcast_to(in_contact[..., None], speed.shape)
@@ -197,9 +198,9 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     # --- mode transitions (D.2)
     def stick_force(anchor):
         dr = p_virtual - anchor
-        dr = dr - jnp.sum(dr * n, axis=-1, keepdims=True) * n
+        dr = dr - vec.dot(dr, n, keepdims=True) * n
         _, e = safe_norm(dr)
-        fac = 1.0 + jnp.sum(e * v_t, axis=-1, keepdims=True) / cp.xdot_max
+        fac = 1.0 + vec.dot(e, v_t, keepdims=True) / cp.xdot_max
         if opts.stick_clamp:
             fac = jnp.maximum(fac, 0.0)
         return -0.5 * cp.k_x * dr * fac
@@ -225,12 +226,12 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     f = f_t + fn_pt[..., None] * n  # (2, 2, 2, 3)
 
     # --- per-foot resultants: total force and free moment about the normal
-    foot_force = jnp.sum(f, axis=(1, 2))
+    foot_force = vec.sum_small(f, (1, 2))
     w = fn_pt  # normal load of each point
-    w_sum = jnp.sum(w, axis=(1, 2))
-    cop = jnp.sum(w[..., None] * p_virtual, axis=(1, 2)) / jnp.maximum(w_sum, 1e-9)[:, None]
+    w_sum = vec.sum_small(w, (1, 2))
+    cop = vec.sum_small(w[..., None] * p_virtual, (1, 2)) / jnp.maximum(w_sum, 1e-9)[:, None]
     lever = p_virtual - cop[:, None, None, :]
-    moment = jnp.sum(jnp.cross(lever, f) * n, axis=(1, 2, 3))
+    moment = vec.sum_small(vec.dot(jnp.cross(lever, f), n), (1, 2))
 
     new_state = ContactState(stick=stick.astype(p_virtual.dtype), anchor=new_anchor)
     return new_state, ContactOutput(force=f, normal=fn, foot_force=foot_force,

@@ -28,6 +28,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
+from reflex_mjx import vec
 from reflex_mjx.types import Array, static_field, struct
 
 # dphi/dq per leg joint (hip_abd, hip_flex, knee, ankle)
@@ -133,4 +134,4 @@ def joints_in_range(phi: Array, opts: FallOptions) -> Array:
     """True when every paper angle (..., 4) lies inside the allowed range."""
     lo = jnp.asarray(opts.phi_lo)
     hi = jnp.asarray(opts.phi_hi)
-    return jnp.all((phi >= lo) & (phi <= hi))
+    return vec.all_small((phi >= lo) & (phi <= hi))

@@ -30,7 +30,7 @@ import numpy as np
 
 from reflex_mjx import constants, contact, cost, delay, energy, joints, model, muscle
 from reflex_mjx import params as params_lib
-from reflex_mjx import reflex, rigid, steady
+from reflex_mjx import reflex, rigid, steady, vec
 from reflex_mjx.model import mjx
 from reflex_mjx.types import Array, static_field, struct
 
@@ -64,6 +64,10 @@ class SimConfig:
         leaves the whole step to XLA's fusion; "auto" (default) is True on
         CPU and False on accelerators, the faster of the two on each
         (benchmarks/RESULTS.md).
+      small_sums: how the step writes sums over small axes and 3-vector dots
+        (:mod:`reflex_mjx.vec`): "elementwise" (adds of slices, which XLA fuses
+        with their neighbours), "reduce" (XLA reductions) or "auto" (default:
+        reductions on the CPU, where they are faster, elementwise elsewhere).
     """
 
     dt: float = static_field(default=0.0005)
@@ -79,6 +83,7 @@ class SimConfig:
     initial_height: str = static_field(default="stance")
     pipeline: str = static_field(default=os.environ.get("REFLEX_MJX_PIPELINE", "fused"))
     fused_stages: bool | str = static_field(default="auto")
+    small_sums: str = static_field(default="auto")
 
 
 PIPELINES = ("lean", "mjx", "fused")
@@ -140,6 +145,8 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
         raise ValueError(f"pipeline must be one of {PIPELINES}, got {cfg.pipeline!r}")
     if cfg.fused_stages not in (True, False, "auto"):
         raise ValueError(f"fused_stages must be true, false or 'auto', got {cfg.fused_stages!r}")
+    if cfg.small_sums not in vec.SUMS:
+        raise ValueError(f"small_sums must be one of {vec.SUMS}, got {cfg.small_sums!r}")
     if cfg.stance_leg not in constants.SIDES:
         raise ValueError(f"stance_leg must be 'l' or 'r', got {cfg.stance_leg!r}")
     m = model.load_mj_model(mjcf, dt=cfg.dt)
@@ -234,7 +241,7 @@ def _com_pos_vel(d: mjx.Data, spec: model.ModelSpec) -> tuple[Array, Array]:
     cvel = d.cvel[1:]
     com = d.subtree_com[spec.trunk_body]
     v = cvel[:, 3:] - jnp.cross(xi - com, cvel[:, :3])
-    return com, jnp.sum(mass[:, None] * v, axis=0) / spec.total_mass
+    return com, vec.sum_small(mass[:, None] * v, 0) / spec.total_mass
 
 
 def _trunk_angles(d: mjx.Data, spec: model.ModelSpec):
@@ -247,9 +254,9 @@ def _trunk_angles(d: mjx.Data, spec: model.ModelSpec):
     f = jnp.stack([fx / nf, fy / nf, jnp.zeros_like(fx)])
     left = jnp.stack([-f[1], f[0], jnp.zeros_like(fx)])
     w = d.cvel[spec.trunk_body, :3]
-    pitch = jnp.arctan2(u @ f, u[2])
-    roll = jnp.arctan2(u @ left, u[2])
-    return pitch, w @ left, roll, -(w @ f), f, left
+    pitch = jnp.arctan2(vec.dot(u, f), u[2])
+    roll = jnp.arctan2(vec.dot(u, left), u[2])
+    return pitch, vec.dot(w, left), roll, -vec.dot(w, f), f, left
 
 
 def _leg_angles(d: mjx.Data):
@@ -284,8 +291,8 @@ def _sensors(env: Env, d: mjx.Data, mus_out: muscle.MtuOutput, cout: contact.Con
     com, vcom = _com_pos_vel(d, env.spec)
     # lateral COM offset/velocity from the *other* foot, toward this leg's side
     other_foot = foot_center[::-1]
-    d_com = ((com - other_foot) @ left) * side
-    v_com = (vcom @ left) * side
+    d_com = vec.dot(com - other_foot, left) * side
+    v_com = vec.dot(vcom, left) * side
     long_s = jnp.stack([F[:, mi["SOL"]], F[:, mi["GAS"]], lam[:, mi["TA"]]], -1)
     mid_s = jnp.stack([F[:, mi["VAS"]], phi[:, constants.KNEE], phid[:, constants.KNEE],
                        stance], -1)
@@ -421,8 +428,8 @@ def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array) -> Arr
 
 
 def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
-                    normal: Array, joint_damping: Array, kin: rigid.Kin | None = None
-                    ) -> mjx.Data:
+                    normal: Array, joint_damping: Array, kin: rigid.Kin | None = None,
+                    foot_wrench: tuple[Array, Array] | None = None) -> mjx.Data:
     """Semi-implicit Euler with the stiff damping terms taken implicitly.
 
     Solves (M + dt D) qacc = qfrc_smooth, where D = diag(joint-stop damping)
@@ -430,19 +437,22 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
     c_k along the ground normal n, J_k the point Jacobian), then advances with
     MuJoCo's Euler step (whose own damping solve is disabled in the MJCF).
     With D = 0 this is exactly mjx.forward + mjx.euler (no constraints).
+    ``foot_wrench`` is the (force, torque) that ``d.xfrc_applied`` holds for the
+    feet (the lean and fused pipelines apply only those).
     """
     mx, sp = env.mx, env.spec
     dt = env.cfg.dt
+    if foot_wrench is None:
+        feet = np.array(sp.foot_bodies)
+        foot_wrench = (d.xfrc_applied[feet, :3], d.xfrc_applied[feet, 3:])
     if env.cfg.pipeline == "mjx":
         qfrc = (d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied
                 + mjx.xfrc_accumulate(mx, d))
-    else:  # no passive or actuator forces (checked in make_env)
-        feet = np.array(sp.foot_bodies)
-        qfrc = (d.qfrc_applied - d.qfrc_bias
-                + _foot_wrench_qfrc(env, d, d.xfrc_applied[feet, :3],
-                                    d.xfrc_applied[feet, 3:]))
-    if kin is not None:
+    elif kin is not None:  # no passive or actuator forces (checked in make_env)
+        qfrc = d.qfrc_applied - d.qfrc_bias + _fused_foot_qfrc(env, kin, *foot_wrench)
         return _fused_euler(env, d, kin, qfrc, p_center, c_contact, normal, joint_damping)
+    else:
+        qfrc = d.qfrc_applied - d.qfrc_bias + _foot_wrench_qfrc(env, d, *foot_wrench)
     # point Jacobians of the 4 lumped contact centres, projected on n: (2, 2, nv)
     jacp = _point_jacp(d, sp, p_center)
     mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, None, :, None]
@@ -452,6 +462,24 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
     qacc = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(A), qfrc)
     d = d.replace(qfrc_smooth=qfrc, qacc_smooth=qacc, qacc=qacc)
     return mjx.euler(mx, d)
+
+
+def _fused_foot_qfrc(env: Env, kin: rigid.Kin, force: Array, torque: Array) -> Array:
+    """:func:`_foot_wrench_qfrc` in scalar form: the feet's wrenches moved to the
+    root's subtree COM c (torque + (x_foot - c) x force), then cdof^T wrench for
+    the dofs that move each foot."""
+    t, sp = env.tree, env.spec
+    c = kin.subtree_com[sp.trunk_body]
+    q = [0.0] * t.nv
+    for f, b in enumerate(sp.foot_bodies):
+        F = (force[f, 0], force[f, 1], force[f, 2])
+        T = rigid.vadd((torque[f, 0], torque[f, 1], torque[f, 2]),
+                       rigid.cross(rigid.vsub(kin.xipos[b], c), F))
+        for i in range(t.nv):
+            if sp.foot_dofs[f][i]:
+                ang, lin = kin.cdof[i]
+                q[i] = rigid.add(q[i], rigid.add(rigid.dot(lin, F), rigid.dot(ang, T)))
+    return rigid.stack([jnp.asarray(v, force.dtype) for v in q])
 
 
 def _fused_euler(env: Env, d: mjx.Data, kin: rigid.Kin, qfrc: Array, p_center: Array,
@@ -501,17 +529,27 @@ class StepOutput:
     power: Array
 
 
-def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
+def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None = None
          ) -> tuple[SimState, StepOutput]:
     """Advance one walker by one time step.
 
     Args:
       env: static environment. pvec: (48,) parameters. phys: physical params.
       s: current state.
+      i: the step index ``s.i`` where the caller knows it for every walker of a
+        batch at once (:func:`rollout` passes its loop index, which ``vmap``
+        leaves unbatched, so the delay lines are read and written with one
+        dynamic slice instead of a gather and a scatter per walker).
 
     Returns:
       (next state, signals of this step).
     """
+    with vec.sums(env.cfg.small_sums):
+        return _step(env, pvec, phys, s, i)
+
+
+def _step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None = None
+          ) -> tuple[SimState, StepOutput]:
     p = params_lib.as_dict(pvec, env.table)
     mx, sp, cfg = env.mx, env.spec, env.cfg
     dt = cfg.dt
@@ -530,10 +568,10 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
     feet = np.array(sp.foot_bodies)
     f_pts = cout.force.reshape(2, -1, 3)
     p_pts = pv.reshape(2, -1, 3)
-    torque = jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts)
-    xfrc = jnp.zeros((sp.nbody, 6), dtype)
-    xfrc = xfrc.at[feet, :3].add(jnp.sum(f_pts, axis=1))
-    xfrc = xfrc.at[feet, 3:].add(jnp.sum(torque, axis=1))
+    f_foot = vec.sum_small(f_pts, 1)  # (2, 3) at the feet's COMs
+    tau_foot = vec.sum_small(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), 1)
+    xfrc = jnp.zeros((sp.nbody, 6), dtype).at[feet].set(
+        jnp.concatenate([f_foot, tau_foot], axis=-1))
 
     # ---- muscles: geometry and force of the current state
     mp = phys.muscle
@@ -541,15 +579,13 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
     mout = muscle.mtu_state_derivative(s.muscle.act, s.muscle.l_ce, l_mtu, mp, cfg.muscle)
 
     # ---- sensors through the delay lines (read slot i, then overwrite it)
-    foot_center = jnp.mean(pc, axis=1)
+    foot_center = vec.mean_small(pc, 1)
     long_s, mid_s, short_s, load, com, heading, _ = _sensors(
         env, d, mout, cout, phi, phid, foot_center)
-    long_d = delay.read(s.buf_long, s.i)
-    mid_d = delay.read(s.buf_mid, s.i)
-    short_d = delay.read(s.buf_short, s.i)
-    buf_long = delay.push(s.buf_long, s.i, long_s)
-    buf_mid = delay.push(s.buf_mid, s.i, mid_s)
-    buf_short = delay.push(s.buf_short, s.i, short_s)
+    i = s.i if i is None else i
+    long_d = delay.read(s.buf_long, i)
+    mid_d = delay.read(s.buf_mid, i)
+    short_d = delay.read(s.buf_short, i)
 
     # ---- reflex controller
     mi = constants.MUSCLE_INDEX
@@ -566,19 +602,19 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
 
     # ---- metabolic power (Umberger 2003) of this step's muscle state
     f_ce = s.muscle.act * mp.f_max * mout.f_l * mout.f_v
-    power = jnp.sum(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
-                                f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy))
+    power = vec.sum_small(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
+                                      f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy), (0, 1))
 
     # ---- joint torques: muscles + soft limits, one conversion to MuJoCo signs
     tau_lim, lim_damping = joints.limit_torque(phi, phid, phys.limits)
     tau_phi = muscle.paper_joint_torques(mout.force, arm) + tau_lim
-    qfrc = jnp.zeros(constants.NV, dtype).at[constants.QVEL_HINGE0:].set(
-        joints.paper_torque_to_generalized(tau_phi).reshape(-1))
-    damping = jnp.zeros(constants.NV, dtype).at[constants.QVEL_HINGE0:].set(
-        lim_damping.reshape(-1))
+    qfrc = vec.place(constants.NV, constants.QVEL_HINGE0,
+                     joints.paper_torque_to_generalized(tau_phi).reshape(-1))
+    damping = vec.place(constants.NV, constants.QVEL_HINGE0, lim_damping.reshape(-1))
 
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
-    d = _implicit_euler(env, d, pc, cout.damping, phys.ground.normal, damping, kin)
+    d = _implicit_euler(env, d, pc, cout.damping, phys.ground.normal, damping, kin,
+                        (f_foot, tau_foot))
 
     # ---- gait bookkeeping and fall detection (on the state at the step start)
     t = d0.time
@@ -591,20 +627,25 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState
     trunk_h = contact.height(d.xipos[sp.trunk_body], phys.ground)
     ok = (joints.joints_in_range(phi, cfg.fall)
           & (trunk_h >= cfg.fall.min_height_frac * s.h0)
-          & jnp.all(seg_h > cfg.fall.segment_clearance)
-          & jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+          & vec.all_small(seg_h > cfg.fall.segment_clearance)
+          & vec.all_small(jnp.isfinite(d.qpos)) & vec.all_small(jnp.isfinite(d.qvel))
           & jnp.isfinite(power))
     alive = s.alive * ok.astype(dtype)
 
     new = SimState(
-        data=d, muscle=mstate, contact=cstate, reflex=rstate, buf_long=buf_long,
-        buf_mid=buf_mid, buf_short=buf_short, steady=sstate, i=s.i + 1, alive=alive,
+        data=d, muscle=mstate, contact=cstate, reflex=rstate, buf_long=s.buf_long,
+        buf_mid=s.buf_mid, buf_short=s.buf_short, steady=sstate, i=s.i + 1, alive=alive,
         fall_time=s.fall_time + dt * alive, energy=s.energy + dt * power * alive,
         com0=s.com0, h0=s.h0)
-    # a fallen or diverged walker is frozen: its state stops changing
+    # a fallen or diverged walker is frozen: its state stops changing (a delay
+    # line then gets back the sample it just gave, so only one slot is selected)
     keep = alive > 0.5
     new = jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, s)
-    new = new.replace(alive=alive, i=s.i + 1)
+    new = new.replace(
+        alive=alive, i=s.i + 1,
+        buf_long=delay.push(s.buf_long, i, jnp.where(keep, long_s, long_d)),
+        buf_mid=delay.push(s.buf_mid, i, jnp.where(keep, mid_s, mid_d)),
+        buf_short=delay.push(s.buf_short, i, jnp.where(keep, short_s, short_d)))
     grf = jnp.concatenate([cout.foot_force, cout.foot_moment[:, None]], axis=-1)
     out = StepOutput(grf=grf, stim=stim, act=s.muscle.act, force=mout.force, power=power)
     return new, out
@@ -708,27 +749,28 @@ def rollout(env: Env, pvec: Array, phys: PhysParams, n_steps: int, record_every:
     """
     s0 = init_state(env, pvec, phys)
 
-    def body(s, _):
-        return step(env, pvec, phys, s)
+    def body(s, i):  # i: the step index, shared by every walker of a vmapped batch
+        return step(env, pvec, phys, s, i)
+
+    def steps(first, n):
+        return jnp.arange(n, dtype=jnp.int32) + first
 
     if record_every <= 0:
-        s, _ = jax.lax.scan(lambda c, x: (body(c, x)[0], None), s0, None, length=n_steps,
+        s, _ = jax.lax.scan(lambda c, i: (body(c, i)[0], None), s0, steps(0, n_steps),
                             unroll=unroll)
         return s, None
 
     n_rec, rest = divmod(n_steps, record_every)
 
-    def block(s, _):
-        def inner(c, x):
-            c2, out = body(c, x)
-            return c2, out
-        s, outs = jax.lax.scan(inner, s, None, length=record_every, unroll=unroll)
+    def block(s, k):
+        s, outs = jax.lax.scan(body, s, steps(k * record_every, record_every), unroll=unroll)
         last = jax.tree.map(lambda a: a[-1], outs)
         return s, _record(s, last, env.spec)
 
-    s, rec = jax.lax.scan(block, s0, None, length=n_rec)
+    s, rec = jax.lax.scan(block, s0, steps(0, n_rec))
     if rest:
-        s, _ = jax.lax.scan(lambda c, x: (body(c, x)[0], None), s, None, length=rest)
+        s, _ = jax.lax.scan(lambda c, i: (body(c, i)[0], None), s,
+                            steps(n_rec * record_every, rest))
     return s, rec
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from reflex_mjx import vec
 from reflex_mjx.types import Array, static_field, struct
 
 
@@ -150,7 +151,7 @@ def update(s: SteadyState, contact: Array, top: Array, legs: Array, com_xy: Arra
         snap = _snapshot(top, legs, leg, heading)
         slot = 0 if opts.compare == "mirror" else leg
         has = s.has_snap[slot] > 0.5
-        d = jnp.sum(jnp.sqrt(jnp.sum((snap - s.snap[slot]) ** 2, axis=-1) + 1e-12))
+        d = vec.sum_small(jnp.sqrt(vec.sum_small((snap - s.snap[slot]) ** 2, -1) + 1e-12), -1)
         compared = strike & has
         is_steady = compared & (d <= opts.threshold)
         streak = jnp.where(strike, jnp.where(is_steady, s.streak + 1, 0), s.streak)
@@ -159,8 +160,8 @@ def update(s: SteadyState, contact: Array, top: Array, legs: Array, com_xy: Arra
         com_start = jnp.where(new_streak_start, com_xy, s.com_start)
         becomes_steady = (streak >= opts.n_steps) & (s.steady < 0.5)
         s = s.replace(
-            snap=s.snap.at[slot].set(jnp.where(strike, snap, s.snap[slot])),
-            has_snap=s.has_snap.at[slot].set(jnp.where(strike, 1.0, s.has_snap[slot])),
+            snap=vec.set_row(s.snap, slot, jnp.where(strike, snap, s.snap[slot])),
+            has_snap=vec.set_row(s.has_snap, slot, jnp.where(strike, 1.0, s.has_snap[slot])),
             n_strikes=s.n_strikes + strike.astype(jnp.int32),
             streak=streak,
             d_last=jnp.where(compared, d, s.d_last),
