@@ -310,7 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="independent CMA-ES runs advanced together in one call "
                         "(fills a GPU; needs --restart none)")
     p.add_argument("--unroll", type=_pos_int("unroll"),
-                   help="scan unroll factor (default 2 on CPU, 1 on GPU)")
+                   help="scan unroll factor (default 1)")
     p.add_argument("--robust", type=_pos_int("robust"),
                    help="replicas per individual from perturbed initial conditions; "
                         "the cost is the worst replica's (default 1)")
@@ -338,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", action="store_true",
                    help="also time a MuJoCo C rollout of the same MJCF")
     p.add_argument("--unroll", type=_pos_int("unroll"), default=None,
-                   help="scan unroll factor (default: the optimizer's, 2 on CPU, 1 on GPU)")
+                   help="scan unroll factor (default: the optimizer's, 1)")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help="model option, e.g. pipeline=mjx (the reference pipeline)")
     p.set_defaults(fn=cmd_bench)

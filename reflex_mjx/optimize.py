@@ -77,9 +77,8 @@ class OptimizeConfig:
         of the "initial" group); its cost is the worst replica's. Selects gaits
         whose steadiness survives small state changes (and float rounding).
       robust_noise: std of the initial-condition offsets (unit cube).
-      unroll: ``lax.scan`` unroll factor of the rollout (None = 2 on CPU, where
-        it bought 1.3x on a busy machine and nothing measurable on an idle one,
-        and 1 on accelerators; benchmarks/RESULTS.md).
+      unroll: ``lax.scan`` unroll factor of the rollout (None =
+        :func:`default_unroll`).
     """
 
     popsize: int = 32
