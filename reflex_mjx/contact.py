@@ -214,8 +214,10 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     new_anchor = jnp.where((stick & ~was_stick)[..., None], p_virtual, state.anchor)
     new_anchor = jnp.where(contact_pt[..., None], new_anchor, p_virtual)
 
-    # --- tangential force with the new mode
-    f_stick = stick_force(new_anchor)
+    # --- tangential force with the new mode: a point that stays stuck keeps its
+    # anchor (the force of the old anchor); one that just stuck is anchored where it
+    # is (no spring force)
+    f_stick = jnp.where(was_stick[..., None], f_st_old, 0.0)
     if opts.smooth_width > 0.0:
         slide_dir = v_t / jnp.sqrt(speed[..., None] ** 2 + opts.smooth_width**2)
     else:
