@@ -2,7 +2,7 @@
 # Two trees of the project against each other on the GPU, in one device call: the
 # per-step latency at population 64 and 4096 walkers x 20 s for both, the new
 # tree's curve (1024 and 16384 walkers x 20 s), the new tree with
-# small_sums=reduce at population 64, and the kernels of one step of both
+# small_sums=elementwise at population 64, and the kernels of one step of both
 # (benchmarks/kernels.py). The most wanted numbers come first.
 # usage: bash benchmarks/gpu_ab.sh OUTDIR BASEDIR [NEWDIR]
 #   BASEDIR, NEWDIR: exported trees (reflex_mjx/, assets/, benchmarks/), e.g.
@@ -25,6 +25,6 @@ b "$base" base --batch 64 --duration 2 --repeats 3
 b "$new" new --batch 4096 --duration 20 --repeats 2
 b "$base" base --batch 4096 --duration 20 --repeats 2
 b "$new" new --batch 1024 16384 --duration 20 --repeats 1
-b "$new" new-reduce --batch 64 --duration 2 --repeats 3 --set small_sums=reduce
+b "$new" new-elementwise --batch 64 --duration 2 --repeats 3 --set small_sums=elementwise
 k "$new" new; k "$base" base
 cut -c1-240 "$out/kernels.jsonl"

@@ -65,9 +65,9 @@ class SimConfig:
         CPU and False on accelerators, the faster of the two on each
         (benchmarks/RESULTS.md).
       small_sums: how the step writes sums over small axes and 3-vector dots
-        (:mod:`reflex_mjx.vec`): "elementwise" (adds of slices, which XLA fuses
-        with their neighbours), "reduce" (XLA reductions) or "auto" (default:
-        reductions on the CPU, where they are faster, elementwise elsewhere).
+        (:mod:`reflex_mjx.vec`): "reduce" (default; XLA reductions, faster on the
+        CPU) or "elementwise" (adds of slices, which XLA fuses with their
+        neighbours; meant for GPUs, where each reduction is a kernel launch).
     """
 
     dt: float = static_field(default=0.0005)
@@ -83,7 +83,7 @@ class SimConfig:
     initial_height: str = static_field(default="stance")
     pipeline: str = static_field(default=os.environ.get("REFLEX_MJX_PIPELINE", "fused"))
     fused_stages: bool | str = static_field(default="auto")
-    small_sums: str = static_field(default="auto")
+    small_sums: str = static_field(default="reduce")
 
 
 PIPELINES = ("lean", "mjx", "fused")

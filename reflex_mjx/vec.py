@@ -8,10 +8,10 @@ and consumers. The results equal ``jnp.sum``/``@``/``.at[].set`` up to the order
 of the additions.
 
 Whether the sums are written out is a trace-time mode (:func:`sums`, set by
-``sim.step`` from ``SimConfig.small_sums``): on the CPU the reductions are
-faster (without them XLA:CPU recomputes the summed products inside every
-consumer loop; benchmarks/RESULTS.md), so "auto" writes them out on
-accelerators only.
+``sim.step`` from ``SimConfig.small_sums``). The default keeps XLA reductions:
+on the CPU they are faster (written out, XLA:CPU recomputes the summed products
+inside every consumer loop; benchmarks/RESULTS.md), and on the GPU the
+written-out form is not measured yet (``benchmarks/gpu_ab.sh`` does it).
 """
 
 from __future__ import annotations
@@ -25,14 +25,14 @@ import numpy as np
 from reflex_mjx.types import Array
 
 
-SUMS = ("auto", "elementwise", "reduce")
-_mode = ["auto"]
+SUMS = ("reduce", "elementwise")
+_mode = ["reduce"]
 
 
 @contextlib.contextmanager
 def sums(mode: str):
-    """Trace the enclosed code with small sums written out ("elementwise"), as
-    XLA reductions ("reduce"), or "auto" (elementwise except on the CPU)."""
+    """Trace the enclosed code with small sums as XLA reductions ("reduce") or
+    written out as adds of slices ("elementwise")."""
     if mode not in SUMS:
         raise ValueError(f"small_sums must be one of {SUMS}, got {mode!r}")
     _mode.append(mode)
@@ -43,8 +43,7 @@ def sums(mode: str):
 
 
 def _elementwise() -> bool:
-    m = _mode[-1]
-    return m == "elementwise" or (m == "auto" and jax.default_backend() != "cpu")
+    return _mode[-1] == "elementwise"
 
 
 def sum_small(x: Array, axis: int | tuple[int, ...] = -1, keepdims: bool = False) -> Array:

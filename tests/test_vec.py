@@ -69,3 +69,22 @@ def test_rollout_index_equals_state_index():
     b = jax.jit(jax.vmap(own))(pop)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_elementwise_sums_walk_like_reductions():
+    """small_sums="elementwise" changes only the order of additions: a 0.3 s walk
+    of two walkers ends where the default one does, within the float32 spread of
+    the default path itself (on this window, the default in float32 against float64
+    differed by up to 0.031 in qpos, measured 2026-12-15; the two orders of
+    addition by up to 0.016: the stiff contact's stick/slip switches amplify
+    rounding)."""
+    phys = sim.default_phys()
+    nominal = np.asarray(params.default_table().nominal)
+    pop = jnp.asarray(np.stack([nominal, nominal * 1.01]), jnp.float32)
+    out = {}
+    for mode in ("reduce", "elementwise"):
+        env = sim.make_env(sim.with_options(sim.SimConfig(), small_sums=mode))
+        s = jax.jit(jax.vmap(lambda pv: sim.rollout(env, pv, phys, 600)[0]))(pop)
+        out[mode] = (np.asarray(s.data.qpos), np.asarray(s.energy))
+    np.testing.assert_allclose(out["elementwise"][0], out["reduce"][0], atol=0.031)
+    np.testing.assert_allclose(out["elementwise"][1], out["reduce"][1], rtol=0.02)
