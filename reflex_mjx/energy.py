@@ -75,7 +75,8 @@ def rate(u: Array, a: Array, l_ce_norm: Array, v_ce: Array, f_l: Array, f_ce: Ar
 
     h_am0 = 1.28 * pct_ft + 25.0
     longer = l_ce_norm > 1.0
-    a06 = jnp.maximum(a_eff, 1e-6) ** 0.6
+    # a^0.6 as exp(0.6 log a): the CPU step is 2.6 % faster than with pow (RESULTS.md)
+    a06 = jnp.exp(0.6 * jnp.log(jnp.maximum(a_eff, 1e-6)))
     h_am = jnp.where(longer, 0.4 * h_am0 + 0.6 * h_am0 * f_l, h_am0) * a06
     h_am = jnp.maximum(h_am, opts.h_am_floor)
 
