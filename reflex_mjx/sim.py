@@ -428,8 +428,8 @@ def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array) -> Arr
 
 
 def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
-                    normal: Array, joint_damping: Array, kin: rigid.Kin | None = None,
-                    foot_wrench: tuple[Array, Array] | None = None) -> mjx.Data:
+                    normal: Array, joint_damping: Array, kin: rigid.Kin | None,
+                    foot_wrench: tuple[Array, Array]) -> mjx.Data:
     """Semi-implicit Euler with the stiff damping terms taken implicitly.
 
     Solves (M + dt D) qacc = qfrc_smooth, where D = diag(joint-stop damping)
@@ -438,13 +438,11 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
     MuJoCo's Euler step (whose own damping solve is disabled in the MJCF).
     With D = 0 this is exactly mjx.forward + mjx.euler (no constraints).
     ``foot_wrench`` is the (force, torque) that ``d.xfrc_applied`` holds for the
-    feet (the lean and fused pipelines apply only those).
+    feet, which the lean and fused pipelines apply directly (the mjx pipeline
+    accumulates ``d.xfrc_applied``).
     """
     mx, sp = env.mx, env.spec
     dt = env.cfg.dt
-    if foot_wrench is None:
-        feet = np.array(sp.foot_bodies)
-        foot_wrench = (d.xfrc_applied[feet, :3], d.xfrc_applied[feet, 3:])
     if env.cfg.pipeline == "mjx":
         qfrc = (d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied
                 + mjx.xfrc_accumulate(mx, d))

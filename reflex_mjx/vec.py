@@ -20,7 +20,6 @@ import contextlib
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from reflex_mjx.types import Array
 
@@ -69,14 +68,6 @@ def dot(a: Array, b: Array, keepdims: bool = False) -> Array:
 
 def mean_small(x: Array, axis: int = -1) -> Array:
     return sum_small(x, axis) / x.shape[axis]
-
-
-def take(x: Array, idx) -> Array:
-    """``x[idx]`` for a static integer index array along axis 0, built from static
-    slices (a concatenate, which fuses) instead of a gather."""
-    idx = np.asarray(idx)
-    rows = [jax.lax.index_in_dim(x, int(i), 0, keepdims=False) for i in idx.ravel()]
-    return jnp.stack(rows).reshape(idx.shape + x.shape[1:])
 
 
 def place(n: int, start: int, x: Array, axis: int = 0) -> Array:

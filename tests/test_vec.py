@@ -32,7 +32,7 @@ def test_sums_mode_is_validated_and_restored():
         assert vec._elementwise()
 
 
-def test_dot_mean_all_take_place_set_row():
+def test_dot_mean_all_place_set_row():
     rng = np.random.default_rng(1)
     a = jnp.asarray(rng.standard_normal((4, 2, 3)), jnp.float32)
     b = jnp.asarray(rng.standard_normal(3), jnp.float32)
@@ -42,8 +42,6 @@ def test_dot_mean_all_take_place_set_row():
     np.testing.assert_allclose(vec.mean_small(a, 1), jnp.mean(a, axis=1), rtol=1e-6)
     m = jnp.asarray([[True, True], [True, False]])
     assert bool(vec.all_small(m)) is False and bool(vec.all_small(m[0])) is True
-    idx = np.array([[3, 0], [1, 1]])
-    np.testing.assert_array_equal(vec.take(a, idx), a[idx])
     x = jnp.arange(1.0, 4.0)
     np.testing.assert_array_equal(vec.place(7, 2, x), jnp.zeros(7).at[2:5].set(x))
     np.testing.assert_array_equal(vec.set_row(a, 2, b[None].repeat(2, 0)),
