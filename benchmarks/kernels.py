@@ -9,8 +9,12 @@ step come from. On a GPU every one is a kernel launch (inside CUDA graphs); on
 the CPU every one is a loop over the batch.
 
     python benchmarks/kernels.py --batch 64 --pipelines lean fused [--hlo DIR]
+    python benchmarks/kernels.py --read DUMP/*after_optimizations.txt
 
 One JSON line per pipeline: kernels per step, by kind and by source line.
+``--read`` counts modules compiled elsewhere (an ``XLA_FLAGS=--xla_dump_to=DIR
+--xla_dump_hlo_as_text`` dump of a benchmark run, e.g. on the GPU), without
+compiling anything: one line per file that holds a time-step loop.
 """
 
 from __future__ import annotations
@@ -108,7 +112,25 @@ def main() -> int:
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="extra sim options for every pipeline, e.g. fused_stages=true")
     ap.add_argument("--hlo", help="also write each optimised module to DIR/<pipeline>.hlo.txt")
+    ap.add_argument("--read", nargs="+", metavar="FILE",
+                    help="count optimised HLO text files instead of compiling")
     args = ap.parse_args()
+    if args.read:
+        for path in args.read:
+            with open(path) as fh:
+                text = fh.read()
+            comps = computations(text)
+            try:
+                body = step_body(comps)
+            except RuntimeError:
+                continue
+            arg = re.search(r"^ENTRY [^\n]*\{\n(?:[^\n]*\n)*?\s*%?[\w.\-]+ = (\S+) parameter\(0\)",
+                            text, re.M)
+            row = {"file": path.split("/")[-1], "param0": arg.group(1) if arg else None,
+                   "body_instructions": len(comps[body]),
+                   **count(comps, body, frames(text))}
+            print(json.dumps(row), flush=True)
+        return 0
 
     import jax
     import jax.numpy as jnp
