@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Two trees of the project against each other on the GPU, in one device call:
 # population 64 (per-step latency) and 4096 walkers x 20 s for both trees, each
-# tree in one process; the new tree with small_sums=elementwise at population 64;
-# the new tree's curve (1024 and 16384 walkers x 20 s). The kernels of a step
+# tree in one process; optionally the new tree with extra options at population 64
+# (GPU_AB_SET="--set KEY=VALUE", default none); the new tree's curve (1024 and 16384 walkers x 20 s). The kernels of a step
 # come from each tree's own HLO dump (benchmarks/kernels.py --read), so counting
 # them costs no extra compile. The most wanted numbers come first; every line is
 # appended to OUTDIR as it is measured, so a run cut short keeps what it has.
@@ -29,7 +29,9 @@ b "$new" new /tmp/dump_new --batch 64 4096 --duration 20 --repeats 2
 k /tmp/dump_new new
 b "$base" base /tmp/dump_base --batch 64 4096 --duration 20 --repeats 2
 k /tmp/dump_base base
-b "$new" new-elementwise /tmp/dump_ew --batch 64 --duration 2 --repeats 3 --set small_sums=elementwise
-k /tmp/dump_ew new-elementwise
+if [ -n "${GPU_AB_SET:-}" ]; then
+  b "$new" new-set /tmp/dump_set --batch 64 --duration 2 --repeats 3 $GPU_AB_SET
+  k /tmp/dump_set new-set
+fi
 b "$new" new "" --batch 1024 16384 --duration 20 --repeats 1
 cut -c1-300 "$out/kernels.jsonl"

@@ -64,10 +64,6 @@ class SimConfig:
         leaves the whole step to XLA's fusion; "auto" (default) is True on
         CPU and False on accelerators, the faster of the two on each
         (benchmarks/RESULTS.md).
-      small_sums: how the step writes sums over small axes and 3-vector dots
-        (:mod:`reflex_mjx.vec`): "reduce" (default; XLA reductions, faster on the
-        CPU) or "elementwise" (adds of slices, which XLA fuses with their
-        neighbours; meant for GPUs, where each reduction is a kernel launch).
     """
 
     dt: float = static_field(default=0.0005)
@@ -83,7 +79,6 @@ class SimConfig:
     initial_height: str = static_field(default="stance")
     pipeline: str = static_field(default=os.environ.get("REFLEX_MJX_PIPELINE", "fused"))
     fused_stages: bool | str = static_field(default="auto")
-    small_sums: str = static_field(default="reduce")
 
 
 PIPELINES = ("lean", "mjx", "fused")
@@ -145,8 +140,6 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
         raise ValueError(f"pipeline must be one of {PIPELINES}, got {cfg.pipeline!r}")
     if cfg.fused_stages not in (True, False, "auto"):
         raise ValueError(f"fused_stages must be true, false or 'auto', got {cfg.fused_stages!r}")
-    if cfg.small_sums not in vec.SUMS:
-        raise ValueError(f"small_sums must be one of {vec.SUMS}, got {cfg.small_sums!r}")
     if cfg.stance_leg not in constants.SIDES:
         raise ValueError(f"stance_leg must be 'l' or 'r', got {cfg.stance_leg!r}")
     m = model.load_mj_model(mjcf, dt=cfg.dt)
@@ -241,7 +234,7 @@ def _com_pos_vel(d: mjx.Data, spec: model.ModelSpec) -> tuple[Array, Array]:
     cvel = d.cvel[1:]
     com = d.subtree_com[spec.trunk_body]
     v = cvel[:, 3:] - jnp.cross(xi - com, cvel[:, :3])
-    return com, vec.sum_small(mass[:, None] * v, 0) / spec.total_mass
+    return com, jnp.sum(mass[:, None] * v, 0) / spec.total_mass
 
 
 def _trunk_angles(d: mjx.Data, spec: model.ModelSpec):
@@ -542,12 +535,6 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     Returns:
       (next state, signals of this step).
     """
-    with vec.sums(env.cfg.small_sums):
-        return _step(env, pvec, phys, s, i)
-
-
-def _step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None = None
-          ) -> tuple[SimState, StepOutput]:
     p = params_lib.as_dict(pvec, env.table)
     mx, sp, cfg = env.mx, env.spec, env.cfg
     dt = cfg.dt
@@ -566,8 +553,8 @@ def _step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None 
     feet = np.array(sp.foot_bodies)
     f_pts = cout.force.reshape(2, -1, 3)
     p_pts = pv.reshape(2, -1, 3)
-    f_foot = vec.sum_small(f_pts, 1)  # (2, 3) at the feet's COMs
-    tau_foot = vec.sum_small(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), 1)
+    f_foot = jnp.sum(f_pts, 1)  # (2, 3) at the feet's COMs
+    tau_foot = jnp.sum(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), 1)
     xfrc = jnp.zeros((sp.nbody, 6), dtype).at[feet].set(
         jnp.concatenate([f_foot, tau_foot], axis=-1))
 
@@ -577,7 +564,7 @@ def _step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None 
     mout = muscle.mtu_state_derivative(s.muscle.act, s.muscle.l_ce, l_mtu, mp, cfg.muscle)
 
     # ---- sensors through the delay lines (read slot i, then overwrite it)
-    foot_center = vec.mean_small(pc, 1)
+    foot_center = jnp.mean(pc, 1)
     long_s, mid_s, short_s, load, com, heading, _ = _sensors(
         env, d, mout, cout, phi, phid, foot_center)
     i = s.i if i is None else i
@@ -600,7 +587,7 @@ def _step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None 
 
     # ---- metabolic power (Umberger 2003) of this step's muscle state
     f_ce = s.muscle.act * mp.f_max * mout.f_l * mout.f_v
-    power = vec.sum_small(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
+    power = jnp.sum(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
                                       f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy), (0, 1))
 
     # ---- joint torques: muscles + soft limits, one conversion to MuJoCo signs

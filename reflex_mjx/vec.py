@@ -1,22 +1,20 @@
-"""Small-vector arithmetic written as element-wise operations.
+"""Small-vector helpers that keep scatters and dots out of the step.
 
-XLA ends a fused kernel at every reduction, dot and scatter: on the GPU each is a
-kernel launch of its own, on the CPU a separate loop over the batch. The
-walker's sums run over axes of 2 to 18 elements and its dots over 3-vectors, so
-writing them as adds of static slices lets XLA fuse them with their producers
-and consumers. The results equal ``jnp.sum``/``@``/``.at[].set`` up to the order
-of the additions.
+XLA ends a fused kernel at every scatter and dot: on the GPU each is a kernel
+launch of its own, on the CPU a separate loop over the batch. Placing a block
+into zeros (:func:`place`), replacing a row (:func:`set_row`) and and-ing a few
+booleans (:func:`all_small`) are written as pads, stacks and chains of ands,
+which XLA fuses with their neighbours; :func:`dot` is a multiply and a sum over
+the last axis (3-vectors), not a dot instruction.
 
-Whether the sums are written out is a trace-time mode (:func:`sums`, set by
-``sim.step`` from ``SimConfig.small_sums``). The default keeps XLA reductions:
-on the CPU they are faster (written out, XLA:CPU recomputes the summed products
-inside every consumer loop; benchmarks/RESULTS.md), and on the GPU the
-written-out form is not measured yet (``benchmarks/gpu_ab.sh`` does it).
+Small sums themselves stay XLA reductions: written out as adds of slices they
+were 19 % slower on the CPU (XLA:CPU recomputes the summed products inside
+every consumer loop) and no faster on an H100 (155 vs 156 us per step at
+population 64; benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
 
-import contextlib
 
 import jax
 import jax.numpy as jnp
@@ -24,50 +22,9 @@ import jax.numpy as jnp
 from reflex_mjx.types import Array
 
 
-SUMS = ("reduce", "elementwise")
-_mode = ["reduce"]
-
-
-@contextlib.contextmanager
-def sums(mode: str):
-    """Trace the enclosed code with small sums as XLA reductions ("reduce") or
-    written out as adds of slices ("elementwise")."""
-    if mode not in SUMS:
-        raise ValueError(f"small_sums must be one of {SUMS}, got {mode!r}")
-    _mode.append(mode)
-    try:
-        yield
-    finally:
-        _mode.pop()
-
-
-def _elementwise() -> bool:
-    return _mode[-1] == "elementwise"
-
-
-def sum_small(x: Array, axis: int | tuple[int, ...] = -1, keepdims: bool = False) -> Array:
-    """``jnp.sum(x, axis, keepdims=keepdims)``, as a chain of adds of slices in
-    the elementwise mode."""
-    if not _elementwise():
-        return jnp.sum(x, axis=axis, keepdims=keepdims)
-    axes = (axis,) if isinstance(axis, int) else tuple(axis)
-    axes = sorted({a % x.ndim for a in axes})
-    for a in axes:
-        n = x.shape[a]
-        acc = jax.lax.slice_in_dim(x, 0, 1, axis=a)
-        for k in range(1, n):
-            acc = acc + jax.lax.slice_in_dim(x, k, k + 1, axis=a)
-        x = acc
-    return x if keepdims else jnp.squeeze(x, axes)
-
-
 def dot(a: Array, b: Array, keepdims: bool = False) -> Array:
     """Dot product over the last axis (broadcasting the others)."""
-    return sum_small(a * b, -1, keepdims)
-
-
-def mean_small(x: Array, axis: int = -1) -> Array:
-    return sum_small(x, axis) / x.shape[axis]
+    return jnp.sum(a * b, -1, keepdims=keepdims)
 
 
 def place(n: int, start: int, x: Array, axis: int = 0) -> Array:
