@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Two trees of the project against each other on the GPU, in one device call:
 # population 64 (per-step latency) and 4096 walkers x 20 s for both trees, each
-# tree in one process; optionally the new tree with extra options at population 64
-# (GPU_AB_SET="--set KEY=VALUE", default none); the new tree's curve (1024 and 16384 walkers x 20 s). The kernels of a step
-# come from each tree's own HLO dump (benchmarks/kernels.py --read), so counting
-# them costs no extra compile. The most wanted numbers come first; every line is
-# appended to OUTDIR as it is measured, so a run cut short keeps what it has.
+# tree in one process; optionally the new tree with extra options at population
+# 64 (GPU_AB_SET="--set KEY=VALUE", default none); the new tree's curve (1024 and
+# 16384 walkers x 20 s). The kernels of a step come from each tree's own HLO dump
+# (benchmarks/kernels.py --read), so counting them costs no extra compile; the
+# dumped modules come back as OUTDIR/hlo_*.tgz. The most wanted numbers come
+# first; every line is appended to OUTDIR as it is measured, so a run cut short
+# keeps what it has.
 # usage: bash benchmarks/gpu_ab.sh OUTDIR BASEDIR [NEWDIR]
 #   BASEDIR, NEWDIR: exported trees (reflex_mjx/, assets/, benchmarks/), e.g.
 #   git archive <commit> reflex_mjx assets benchmarks | tar x -C .base  (carry them)
@@ -23,6 +25,8 @@ b() { local dir=$1 v=$2 dump=$3; shift 3; echo "== $v $*" >&2
       2>&1 | grep '^{\|rror' | sed "s/^{/{\"version\": \"$v\", /" | tee -a "$out/gpu_ab.jsonl"; }
 k() { local dump=$1 v=$2
       [ -d "$dump" ] || return 0
+      # the optimised modules with a time-step loop come back too, for offline reading
+      (cd "$dump" && tar czf "$out/hlo_$v.tgz" $(grep -l " while(" *after_optimizations.txt))
       python3 "$new/benchmarks/kernels.py" --read "$dump"/*after_optimizations.txt 2>&1 \
       | grep '^{\|rror' | sed "s/^{/{\"version\": \"$v\", /" >> "$out/kernels.jsonl"; }
 b "$new" new /tmp/dump_new --batch 64 4096 --duration 20 --repeats 2
