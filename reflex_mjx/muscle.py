@@ -24,7 +24,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from reflex_mjx import constants, vec
+from reflex_mjx import constants
 from reflex_mjx.types import Array, static_field, struct
 
 # spec A.7 constants [GEYER-CODE]

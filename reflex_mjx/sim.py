@@ -588,7 +588,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     # ---- metabolic power (Umberger 2003) of this step's muscle state
     f_ce = s.muscle.act * mp.f_max * mout.f_l * mout.f_v
     power = jnp.sum(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
-                                      f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy), (0, 1))
+                                f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy), (0, 1))
 
     # ---- joint torques: muscles + soft limits, one conversion to MuJoCo signs
     tau_lim, lim_damping = joints.limit_torque(phi, phid, phys.limits)
