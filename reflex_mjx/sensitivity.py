@@ -210,15 +210,29 @@ def _subtree_matrix(mx) -> np.ndarray:
     return s
 
 
+def traced_model_config(cfg: sim.SimConfig) -> sim.SimConfig:
+    """``cfg`` with a rigid-body pipeline that reads the masses from ``env.mx``,
+    where :func:`unpack` puts the traced ones. The fused pipeline computes with
+    the model's numbers fixed at ``make_env``, so it becomes the lean one (the
+    same dynamics to float rounding, tests/test_sim.py)."""
+    return sim.with_options(cfg, pipeline="lean") if cfg.pipeline == "fused" else cfg
+
+
 def unpack(env: sim.Env, x: Array, phys: sim.PhysParams
            ) -> tuple[sim.Env, Array, sim.PhysParams]:
     """(env with updated masses/inertias, pvec, phys) from a flat vector x.
 
     Args:
-      env: environment whose model holds the reference masses.
+      env: environment whose model holds the reference masses; its pipeline
+        must read them from the model ("lean" or "mjx", see
+        :func:`traced_model_config`).
       x: (n,) flat parameters (see :func:`param_layout`).
       phys: physical parameters whose other fields are kept.
     """
+    if env.cfg.pipeline == "fused":
+        raise ValueError("the fused pipeline keeps the model's masses fixed, so their "
+                         "derivatives would be missing; build the env from "
+                         "traced_model_config(cfg) (pipeline 'lean' or 'mjx')")
     n_p = len(env.table)
     nb = len(constants.BODIES)
     nm = constants.N_MUSCLES_PER_LEG
@@ -591,7 +605,7 @@ class _Walker:
 
     def __init__(self, cfg: sim.SimConfig, vec: np.ndarray, chunk: int,
                  opts: OutcomeOptions = OutcomeOptions()):
-        self.env = sim.make_env(cfg)
+        self.env = sim.make_env(traced_model_config(cfg))
         dtype = jnp.result_type(float)
         self.phys = sim.default_phys(dtype)
         self.pvec = jnp.asarray(vec, dtype)

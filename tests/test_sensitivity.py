@@ -252,6 +252,22 @@ def test_pack_unpack_roundtrip_and_mass_scaling():
                                np.asarray(x2), rtol=1e-7)
 
 
+def test_mass_derivatives_need_a_pipeline_that_reads_the_masses():
+    """The fused step fixes the model's masses at make_env: unpack refuses it, and
+    the sensitivity study (the package default is fused) runs on the lean one."""
+    cfg = sim.with_options(sim.SimConfig(), pipeline="fused")
+    env = sim.make_env(cfg)
+    phys = sim.default_phys(_dtype())
+    pv = jnp.asarray(params.default_table().nominal, _dtype())
+    with pytest.raises(ValueError, match="fused pipeline keeps the model's masses"):
+        sensitivity.unpack(env, sensitivity.pack(env, pv, phys), phys)
+    assert sensitivity.traced_model_config(cfg).pipeline == "lean"
+    ref = sim.with_options(sim.SimConfig(), pipeline="mjx")
+    assert sensitivity.traced_model_config(ref) is ref
+    w = sensitivity._Walker(cfg, params.default_table().nominal, chunk=10)
+    assert w.env.cfg.pipeline == "lean"
+
+
 def test_stride_time_and_window_search():
     dt = 1e-3
     t = np.arange(4000) * dt
@@ -315,19 +331,24 @@ def test_jacobian_finite_one_stride():
 
 @pytest.mark.x64
 def test_fd_agreement_switch_free_window():
-    """Float64 central FD vs jacrev on a 20 ms window without mode switches
-    (contact, stance, DS, muscle branches, stimulation clips all constant)."""
+    """Float64 central FD vs jacrev on a 10 ms window without mode switches
+    (contact, stance, DS, muscle branches, stimulation clips all constant) of the
+    shipped gait. Its muscles switch branch often (about 1,500 switches in 1.2 s,
+    e.g. near-isometric muscles between concentric and eccentric), so the window
+    is searched over 1.2 s on a 5 ms grid; a 10 ms window exists several times
+    there, a 20 ms one rarely."""
     if not jax.config.jax_enable_x64:
         pytest.skip("needs JAX_ENABLE_X64=1")
     cfg = sim.SimConfig()
-    vec = params.default_table().nominal
-    w = sensitivity._Walker(cfg, vec, chunk=20)
-    _, tr, _ = w.rollout(60)  # 0.6 s
-    n_win = 40
-    k0 = sensitivity.find_window(tr["mode"], tr["alive"], 100, n_win, 20)
+    vec = params.load(params.ASSETS / "params" / "walk_1p3.toml")
+    chunk = 10
+    w = sensitivity._Walker(cfg, vec, chunk=chunk)
+    _, tr, _ = w.rollout(240)  # 1.2 s
+    n_win = 20
+    k0 = sensitivity.find_window(tr["mode"], tr["alive"], 100, n_win, chunk)
     assert k0 is not None
-    _, _, kept = w.rollout(k0 // 20, keep=(k0 // 20,))
-    r = sensitivity._fd_check(w, kept[k0 // 20], n_win, 1e-6, "rev", 0, False)
+    _, _, kept = w.rollout(k0 // chunk, keep=(k0 // chunk,))
+    r = sensitivity._fd_check(w, kept[k0 // chunk], n_win, 1e-6, "rev", 0, False)
     for o, e in r["errors"].items():
         print(o, e)
         assert e["max_rel"] <= 1e-3, (o, e)
