@@ -799,7 +799,8 @@ def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
     alive = tr["alive"]
     warm_alive = float(alive[n_warm * chunk - 1]) if n_warm else 1.0
     log(f"warm-up {n_warm * chunk * dt:.2f} s ({time.time() - t0:.1f} s wall), stride "
-        f"{t_stride:.3f} s ({stride_src}), horizon {n_h} steps, width {width:g}"
+        f"{t_stride:.3f} s ({stride_src}), horizon {n_h} steps, width {width:g}, "
+        f"pipeline {w.env.cfg.pipeline}"
         f"{' (implicit CE update)' if opts_w.implicit_muscle else ''}")
     if warm_alive < 0.5:
         raise ValueError(f"the walker fell during the {warmup:g} s warm-up; "
@@ -824,6 +825,7 @@ def run(vec: np.ndarray, out_dir, strides: float = 1.0, warmup: float = 1.0,
         "stride_s": t_stride, "stride_source": stride_src,
         "horizon_steps": n_h, "horizon_s": n_h * dt, "warmup_s": n_warm * chunk * dt,
         "width": width, "implicit_muscle": opts_w.implicit_muscle, "mode": mode,
+        "pipeline": w.env.cfg.pipeline,
         "block": blk, "dtype": str(jnp.result_type(float)),
         "alive_end": float(aux["alive"]), "energy_J": float(aux["energy_J"]),
         "distance_m": float(aux["distance_m"]), "wall_jacobian_s": wall_jac,
