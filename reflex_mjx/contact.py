@@ -145,7 +145,7 @@ def height(p: Array, ground: Ground) -> Array:
 
 def safe_norm(x: Array, axis: int = -1) -> tuple[Array, Array]:
     """(|x|, x/|x|) with zero-safe values and gradients (MJX math.norm trick)."""
-    sq = jnp.sum(x * x, axis, keepdims=True)
+    sq = jnp.sum(x * x, axis=axis, keepdims=True)
     nz = sq > 0.0
     n = jnp.sqrt(jnp.where(nz, sq, 1.0))
     n = jnp.where(nz, n, 0.0)
@@ -228,12 +228,12 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     f = f_t + fn_pt[..., None] * n  # (2, 2, 2, 3)
 
     # --- per-foot resultants: total force and free moment about the normal
-    foot_force = jnp.sum(f, (1, 2))
+    foot_force = jnp.sum(f, axis=(1, 2))
     w = fn_pt  # normal load of each point
-    w_sum = jnp.sum(w, (1, 2))
-    cop = jnp.sum(w[..., None] * p_virtual, (1, 2)) / jnp.maximum(w_sum, 1e-9)[:, None]
+    w_sum = jnp.sum(w, axis=(1, 2))
+    cop = jnp.sum(w[..., None] * p_virtual, axis=(1, 2)) / jnp.maximum(w_sum, 1e-9)[:, None]
     lever = p_virtual - cop[:, None, None, :]
-    moment = jnp.sum(vec.dot(jnp.cross(lever, f), n), (1, 2))
+    moment = jnp.sum(vec.dot(jnp.cross(lever, f), n), axis=(1, 2))
 
     new_state = ContactState(stick=stick.astype(p_virtual.dtype), anchor=new_anchor)
     return new_state, ContactOutput(force=f, normal=fn, foot_force=foot_force,

@@ -215,7 +215,7 @@ def mtu_length_and_arms(phi: Array, mp: MuscleParams) -> tuple[Array, Array]:
     d_var = mp.r0 * (jnp.sin(ph - mp.phi_max) - jnp.sin(mp.phi_ref - mp.phi_max))
     delta = jnp.where(var > 0, d_var, d_const)
     r = jnp.where(var > 0, mp.r0 * jnp.cos(ph - mp.phi_max), mp.r0)
-    l_mtu = mp.l_opt + mp.l_slack - jnp.sum(mp.sign * mp.rho * delta, -1)
+    l_mtu = mp.l_opt + mp.l_slack - jnp.sum(mp.sign * mp.rho * delta, axis=-1)
     return l_mtu, mp.sign * r
 
 
@@ -304,7 +304,7 @@ def paper_joint_torques(force: Array, arm: Array) -> Array:
     Returns:
       (..., 4) torques [N m].
     """
-    return jnp.sum(force[..., :, None] * arm, -2)
+    return jnp.sum(force[..., :, None] * arm, axis=-2)
 
 
 def with_updates(mp: MuscleParams, **kw) -> MuscleParams:

@@ -234,7 +234,7 @@ def _com_pos_vel(d: mjx.Data, spec: model.ModelSpec) -> tuple[Array, Array]:
     cvel = d.cvel[1:]
     com = d.subtree_com[spec.trunk_body]
     v = cvel[:, 3:] - jnp.cross(xi - com, cvel[:, :3])
-    return com, jnp.sum(mass[:, None] * v, 0) / spec.total_mass
+    return com, jnp.sum(mass[:, None] * v, axis=0) / spec.total_mass
 
 
 def _trunk_angles(d: mjx.Data, spec: model.ModelSpec):
@@ -553,8 +553,8 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     feet = np.array(sp.foot_bodies)
     f_pts = cout.force.reshape(2, -1, 3)
     p_pts = pv.reshape(2, -1, 3)
-    f_foot = jnp.sum(f_pts, 1)  # (2, 3) at the feet's COMs
-    tau_foot = jnp.sum(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), 1)
+    f_foot = jnp.sum(f_pts, axis=1)  # (2, 3) at the feet's COMs
+    tau_foot = jnp.sum(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), axis=1)
     xfrc = jnp.zeros((sp.nbody, 6), dtype).at[feet].set(
         jnp.concatenate([f_foot, tau_foot], axis=-1))
 
@@ -564,7 +564,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     mout = muscle.mtu_state_derivative(s.muscle.act, s.muscle.l_ce, l_mtu, mp, cfg.muscle)
 
     # ---- sensors through the delay lines (read slot i, then overwrite it)
-    foot_center = jnp.mean(pc, 1)
+    foot_center = jnp.mean(pc, axis=1)
     long_s, mid_s, short_s, load, com, heading, _ = _sensors(
         env, d, mout, cout, phi, phid, foot_center)
     i = s.i if i is None else i
@@ -588,7 +588,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     # ---- metabolic power (Umberger 2003) of this step's muscle state
     f_ce = s.muscle.act * mp.f_max * mout.f_l * mout.f_v
     power = jnp.sum(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
-                                f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy), (0, 1))
+                                f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy))
 
     # ---- joint torques: muscles + soft limits, one conversion to MuJoCo signs
     tau_lim, lim_damping = joints.limit_torque(phi, phid, phys.limits)

@@ -151,7 +151,7 @@ def update(s: SteadyState, contact: Array, top: Array, legs: Array, com_xy: Arra
         snap = _snapshot(top, legs, leg, heading)
         slot = 0 if opts.compare == "mirror" else leg
         has = s.has_snap[slot] > 0.5
-        d = jnp.sum(jnp.sqrt(jnp.sum((snap - s.snap[slot]) ** 2, -1) + 1e-12), -1)
+        d = jnp.sum(jnp.sqrt(jnp.sum((snap - s.snap[slot]) ** 2, axis=-1) + 1e-12))
         compared = strike & has
         is_steady = compared & (d <= opts.threshold)
         streak = jnp.where(strike, jnp.where(is_steady, s.streak + 1, 0), s.streak)

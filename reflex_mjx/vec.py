@@ -15,7 +15,6 @@ population 64; benchmarks/RESULTS.md).
 
 from __future__ import annotations
 
-
 import jax
 import jax.numpy as jnp
 
