@@ -37,6 +37,9 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                     help="search-only model/cost option, e.g. steady.threshold=0.015 "
                          "(a stricter steady test while searching)")
+    ap.add_argument("--check-dt", type=float, nargs="+", default=(),
+                    help="also simulate every individual at these time steps [s]; "
+                         "its cost is the worst over all rollouts")
     ap.add_argument("--max-wall-s", type=float, default=None,
                     help="stop all stages (checkpointed) after this much wall time")
     ap.add_argument("--cpu-devices", type=int, default=0,
@@ -61,6 +64,7 @@ def main(argv=None):
                                       sigma=args.sigma, seed=args.seed + k,
                                       duration=float(dur), robust=args.robust,
                                       robust_noise=args.robust_noise,
+                                      check_dts=tuple(args.check_dt),
                                       restart=args.restart, n_runs=args.runs,
                                       sim_options=(("cost.fall_measure",
                                                     args.fall_measure),

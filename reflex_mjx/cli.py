@@ -144,6 +144,8 @@ def cmd_optimize(args) -> int:
         v = getattr(args, k, None)
         if v is not None:
             kw[k] = v
+    if args.check_dt is not None:
+        kw["check_dts"] = tuple(args.check_dt)
     if args.v_target is not None:
         kw["v_target"] = tuple(args.v_target)
     if args.groups is not None:
@@ -161,6 +163,8 @@ def cmd_optimize(args) -> int:
         kw["v_target"] = tuple(kw["v_target"])
     if "groups" in kw:
         kw["groups"] = tuple(kw["groups"])
+    if "check_dts" in kw:
+        kw["check_dts"] = tuple(kw["check_dts"])
     try:
         cfg = optimize.OptimizeConfig(**kw)
         cfg.validate()
@@ -175,6 +179,7 @@ def cmd_optimize(args) -> int:
             **old["optimize"], "v_target": tuple(old["optimize"]["v_target"]),
             "groups": tuple(old["optimize"]["groups"]),
             "sim_options": tuple(tuple(x) for x in old["optimize"].get("sim_options", ())),
+            "check_dts": tuple(old["optimize"].get("check_dts", ())),
             **({"generations": args.generations} if args.generations else {}),
             **({"max_wall_s": args.max_wall_s} if args.max_wall_s else {})})
         start = api.load_params(None)
@@ -317,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust-noise", dest="robust_noise", type=float,
                    help="std of the replicas' initial-condition offsets in unit-cube "
                         "units (default 0.01)")
+    p.add_argument("--check-dt", dest="check_dt", type=_positive("check-dt"), nargs="+",
+                   metavar="DT", help="also simulate every individual at these time steps "
+                   "[s]; the cost is the worst over all rollouts (e.g. 0.00025)")
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')

@@ -77,6 +77,11 @@ class OptimizeConfig:
         of the "initial" group); its cost is the worst replica's. Selects gaits
         whose steadiness survives small state changes (and float rounding).
       robust_noise: std of the initial-condition offsets (unit cube).
+      check_dts: further time steps [s] at which every individual is also
+        simulated (unperturbed); its cost is the worst over all its rollouts.
+        Selects gaits that do not depend on the step size: a gait found at
+        0.5 ms alone can fall in the converged (0.25 ms and finer) dynamics
+        (benchmarks/RESULTS.md, time step).
       unroll: ``lax.scan`` unroll factor of the rollout (None =
         :func:`default_unroll`).
     """
@@ -100,6 +105,7 @@ class OptimizeConfig:
     robust: int = 1
     robust_noise: float = 0.01
     unroll: int | None = None
+    check_dts: tuple = ()
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -122,6 +128,9 @@ class OptimizeConfig:
             raise ValueError(f"robust must be >= 1, got {self.robust}")
         if not (math.isfinite(self.robust_noise) and self.robust_noise >= 0):
             raise ValueError(f"robust_noise must be >= 0, got {self.robust_noise}")
+        for h in self.check_dts:
+            if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+                raise ValueError(f"check_dts must be positive time steps, got {h!r}")
         if self.n_runs > 1 and self.restart != "none":
             raise ValueError("several runs at once (n_runs > 1) need restart='none'")
 
@@ -165,6 +174,18 @@ def worst_replica(out: dict, n: int, robust: int) -> dict:
     i = jnp.argmax(cost, axis=1)
     return {k: jnp.take_along_axis(v.reshape(n, robust), i[:, None], axis=1)[:, 0]
             for k, v in out.items()}
+
+
+def worst_of(evals):
+    """Function (P, 48) -> (P,) summaries that runs every evaluation in ``evals``
+    on the population and keeps each individual's worst (highest-cost) one."""
+
+    def evaluate(pop):
+        outs = [e(pop) for e in evals]
+        stacked = {k: jnp.stack([o[k] for o in outs], axis=1).reshape(-1) for k in outs[0]}
+        return worst_replica(stacked, pop.shape[0], len(outs))
+
+    return evaluate
 
 
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
@@ -248,6 +269,8 @@ class Optimizer:
         self.env = sim.make_env(sim_cfg)
         self.phys = sim.default_phys()
         self.n_steps = sim.n_steps_for(cfg.duration, cfg.dt)
+        self.check_envs = [(sim.make_env(sim.with_options(sim_cfg, dt=float(h))),
+                            sim.n_steps_for(cfg.duration, float(h))) for h in cfg.check_dts]
         self.mask = self.table.mask(tuple(cfg.groups))
         self.n_free = int(self.mask.sum())
         if self.n_free == 0:
@@ -269,16 +292,27 @@ class Optimizer:
     def z0(self):
         return jnp.asarray(params_lib.to_unit(self.start, self.table)[self.mask], jnp.float32)
 
+    def population_eval(self):
+        """The generation's evaluation, (P, 48) values -> (P,) summaries: the robust
+        replicas at ``dt`` and one rollout per ``check_dts`` entry, each individual
+        scored by its worst. Not jitted."""
+        offsets = replica_offsets(self.table, self.cfg.robust, self.cfg.robust_noise,
+                                  self.cfg.seed)
+        unroll = self.cfg.unroll or default_unroll()
+        evaluate = make_population_eval(self.env, self.phys, self.n_steps, self.n_devices,
+                                        self.cfg.chunk, offsets=offsets, unroll=unroll)
+        if not self.check_envs:
+            return evaluate
+        return worst_of([evaluate] + [make_population_eval(env, self.phys, n, self.n_devices,
+                                                           self.cfg.chunk, unroll=unroll)
+                                      for env, n in self.check_envs])
+
     def _generation_fn(self, popsize: int):
         if popsize in self._gen_fns:
             return self._gen_fns[popsize]
         es = CMA_ES(population_size=popsize, solution=jnp.zeros(self.n_free, jnp.float32))
         es_params = es.default_params.replace(std_init=self.cfg.sigma)
-        offsets = replica_offsets(self.table, self.cfg.robust, self.cfg.robust_noise,
-                                  self.cfg.seed)
-        evaluate = make_population_eval(self.env, self.phys, self.n_steps, self.n_devices,
-                                        self.cfg.chunk, offsets=offsets,
-                                        unroll=self.cfg.unroll or default_unroll())
+        evaluate = self.population_eval()
 
         def generation(key, state):
             k_ask, k_tell = jax.random.split(key)

@@ -1,6 +1,7 @@
 """The benchmark tools' parsers: kernels of a compiled loop body read back from
 HLO text (benchmarks/kernels.py --read), and the kernel events and busy time of
-a profiler trace (benchmarks/profile_step.py)."""
+a profiler trace (benchmarks/profile_step.py), and the stance segmentation of the
+time-step study (benchmarks/dt_study.py)."""
 
 import importlib.util
 import json
@@ -8,6 +9,7 @@ import pathlib
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -66,3 +68,24 @@ def test_profile_kernel_events_and_busy_time():
         {"ph": "X", "pid": 1, "name": "add_fusion", "ts": 1.0, "dur": 2.0}]}
     ks, source = prof.kernel_events(cpu)
     assert source == "cpu thunks" and [e["name"] for e in ks] == ["add_fusion"]
+
+
+def test_dt_study_stance_peaks_close_short_dips():
+    dt_study = _load("dt_study")
+    t = np.arange(0.0, 4.0, 0.001)
+    fz = np.zeros((len(t), 2))
+    # foot 0: stances of 0.6 s from 1.2 s and 2.6 s, impact 1500 N, push-off 900 N,
+    # a 20 ms unloading dip inside the first; foot 1: a 0.1 s touch (no stance)
+    for t0 in (1.2, 2.6):
+        k = (t >= t0) & (t < t0 + 0.6)
+        fz[k, 0] = 600.0
+        fz[(t >= t0) & (t < t0 + 0.05), 0] = 1500.0
+        fz[(t >= t0 + 0.45) & (t < t0 + 0.5), 0] = 900.0
+    fz[(t >= 1.5) & (t < 1.52), 0] = 0.0
+    fz[(t >= 2.0) & (t < 2.1), 1] = 700.0
+    alive = np.ones(len(t), bool)
+    impact, push, n = dt_study.stance_peaks(t, fz, alive)
+    assert n == 2 and impact == 1500.0 and push == 900.0
+    alive[t > 2.0] = False  # a fall ends the record: only the first stance counts
+    assert dt_study.stance_peaks(t, fz, alive)[2] == 1
+    assert dt_study.stance_peaks(t, np.zeros_like(fz), alive) == (None, None, 0)

@@ -109,3 +109,41 @@ def test_robust_optimization_runs(tmp_path):
                              tmp_path / "r", log=lambda *_: None)
     ck = opt.run()
     assert ck["gen"] == 2 and np.isfinite(ck["best_cost"])
+
+
+def test_worst_of_keeps_each_individuals_worst_rollout():
+    def fake(costs, fell):
+        return lambda pop: {"cost": jnp.asarray(costs), "fell": jnp.asarray(fell)}
+
+    ev = optimize.worst_of([fake([1.0, 4.0, 2.0], [0.0, 0.0, 0.0]),
+                            fake([3.0, 0.5, jnp.nan], [1.0, 0.0, 1.0])])
+    out = ev(jnp.zeros((3, 48)))
+    np.testing.assert_array_equal(np.asarray(out["cost"])[:2], [3.0, 4.0])
+    assert np.isnan(float(out["cost"][2]))  # a diverged rollout wins (and is sanitized)
+    np.testing.assert_array_equal(np.asarray(out["fell"]), [1.0, 0.0, 1.0])
+
+
+def test_check_dts_validation():
+    with pytest.raises(ValueError, match="check_dts"):
+        _cfg(check_dts=(0.0,)).validate()
+    with pytest.raises(ValueError, match="multiple of dt"):  # 0.4 ms does not divide 5 ms
+        optimize.Optimizer(_cfg(check_dts=(0.0004,)), params.default_table().nominal,
+                           "unused", log=lambda *_: None)
+
+
+@pytest.mark.slow
+def test_check_dts_cost_is_worst_over_step_sizes(tmp_path):
+    import jax
+
+    walk = params.load(params.ASSETS / "params" / "walk_1p3.toml")
+    cfg = _cfg(check_dts=(0.001,), duration=1.0)
+    opt = optimize.Optimizer(cfg, walk, tmp_path / "c", log=lambda *_: None)
+    env_f, n_f = opt.check_envs[0]
+    assert env_f.cfg.dt == 0.001 and 2 * n_f == opt.n_steps
+    pop = jnp.asarray(np.stack([walk, walk]), jnp.float32)
+    coarse = optimize.make_population_eval(opt.env, opt.phys, opt.n_steps)
+    fine = optimize.make_population_eval(env_f, opt.phys, n_f)
+    a, b, c = (np.asarray(jax.jit(f)(pop)["cost"])
+               for f in (coarse, fine, opt.population_eval()))
+    assert np.all(np.abs(a - b) > 1e-3)  # the step size changes the outcome
+    np.testing.assert_allclose(c, np.maximum(a, b))

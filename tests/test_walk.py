@@ -38,3 +38,17 @@ def test_shipped_gait_is_steady_from_perturbed_initial_states():
     out = api.simulate_batch(pop, duration=20.0, cfg=FUSED)
     assert not np.any(np.asarray(out["fell"]))
     assert np.all(np.asarray(out["steady"]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.00025, 0.0001])
+def test_shipped_gait_walks_at_finer_time_steps(dt):
+    """The gait is one of the model, not of the 0.5 ms step: with 2x and 5x finer
+    steps (whose outcomes agree with each other, benchmarks/RESULTS.md) it still
+    walks the 20 s steadily near 1.3 m/s."""
+    res = api.simulate(str(WALK), duration=20.0, record_every=0,
+                       cfg=sim.with_options(FUSED, dt=dt))
+    s = res.summary
+    assert not s["fell"]
+    assert s["steady"] and s["n_steady_steps"] >= 6
+    assert 1.2 <= s["speed_mps"][0] <= 1.4
