@@ -535,6 +535,24 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     Returns:
       (next state, signals of this step).
     """
+    i = s.i if i is None else i
+    delayed = (delay.read(s.buf_long, i), delay.read(s.buf_mid, i),
+               delay.read(s.buf_short, i))
+    new, out, (w_long, w_mid, w_short) = step_core(env, pvec, phys, s, delayed)
+    new = new.replace(buf_long=delay.push(s.buf_long, i, w_long),
+                      buf_mid=delay.push(s.buf_mid, i, w_mid),
+                      buf_short=delay.push(s.buf_short, i, w_short))
+    return new, out
+
+
+def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
+              delayed: tuple[Array, Array, Array]
+              ) -> tuple[SimState, StepOutput, tuple[Array, Array, Array]]:
+    """:func:`step` without the delay lines' memory: ``delayed`` holds the
+    (long, mid, short) samples read for this step. Returns the next state with
+    ``s``'s delay lines, the signals of the step, and the samples to store
+    (the frozen sample again for a fallen walker). ``s``'s delay lines are not
+    read, so they may be None (:mod:`reflex_mjx.kernel`)."""
     p = params_lib.as_dict(pvec, env.table)
     mx, sp, cfg = env.mx, env.spec, env.cfg
     dt = cfg.dt
@@ -567,10 +585,7 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     foot_center = jnp.mean(pc, axis=1)
     long_s, mid_s, short_s, load, com, heading, _ = _sensors(
         env, d, mout, cout, phi, phid, foot_center)
-    i = s.i if i is None else i
-    long_d = delay.read(s.buf_long, i)
-    mid_d = delay.read(s.buf_mid, i)
-    short_d = delay.read(s.buf_short, i)
+    long_d, mid_d, short_d = delayed
 
     # ---- reflex controller
     mi = constants.MUSCLE_INDEX
@@ -626,14 +641,12 @@ def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None =
     # line then gets back the sample it just gave, so only one slot is selected)
     keep = alive > 0.5
     new = jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, s)
-    new = new.replace(
-        alive=alive, i=s.i + 1,
-        buf_long=delay.push(s.buf_long, i, jnp.where(keep, long_s, long_d)),
-        buf_mid=delay.push(s.buf_mid, i, jnp.where(keep, mid_s, mid_d)),
-        buf_short=delay.push(s.buf_short, i, jnp.where(keep, short_s, short_d)))
+    new = new.replace(alive=alive, i=s.i + 1)
+    writes = (jnp.where(keep, long_s, long_d), jnp.where(keep, mid_s, mid_d),
+              jnp.where(keep, short_s, short_d))
     grf = jnp.concatenate([cout.foot_force, cout.foot_moment[:, None]], axis=-1)
     out = StepOutput(grf=grf, stim=stim, act=s.muscle.act, force=mout.force, power=power)
-    return new, out
+    return new, out, writes
 
 
 # ---------------------------------------------------------------------------

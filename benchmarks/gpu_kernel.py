@@ -1,0 +1,106 @@
+"""The step kernel (reflex_mjx.kernel) against the XLA step on one GPU.
+
+One JSON line per configuration: path ("kernel" or "xla"), batch, duration_s,
+block, num_warps, steps_per_call, compile_s, run_s (median), us_per_step,
+steps_per_s, realtime_factor; with --check, the largest differences of the
+summaries (cost, CoT, walk time, final COM) between the two paths on the same
+population, and whether the fall decisions agree.
+
+usage: python benchmarks/gpu_kernel.py --batch 64 4096 --duration 20 [--check]
+       [--block 32] [--warps 1] [--steps-per-call 2000] [--xla]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+import jax
+import jax.numpy as jnp
+
+from reflex_mjx import kernel, optimize, sim
+from reflex_mjx import params as params_lib
+
+
+def population(batch: int, spread: float, seed: int = 0) -> jnp.ndarray:
+    """The shipped gait, perturbed in the unit box so that walkers differ."""
+    table = params_lib.default_table()
+    x = params_lib.load("assets/params/walk_1p3.toml", table)
+    z = np.asarray(params_lib.to_unit(x, table))
+    rng = np.random.default_rng(seed)
+    zs = np.clip(z + spread * rng.standard_normal((batch, z.size)), 0, 1)
+    zs[0] = z
+    return jnp.asarray(np.asarray(params_lib.from_unit(zs, table)), jnp.float32)
+
+
+def timed(fn, pop, repeats):
+    t0 = time.perf_counter()
+    c = jax.jit(fn).lower(pop).compile()
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = jax.block_until_ready(c(pop))
+        times.append(time.perf_counter() - t)
+    return out, compile_s, statistics.median(times), times
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, nargs="+", default=[64])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--block", type=int, default=32)
+    ap.add_argument("--warps", type=int, default=1)
+    ap.add_argument("--steps-per-call", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--spread", type=float, default=0.02)
+    ap.add_argument("--check", action="store_true", help="also run the XLA path and compare")
+    ap.add_argument("--xla", action="store_true", help="also time the XLA path")
+    a = ap.parse_args()
+    env = sim.make_env(sim.SimConfig(pipeline="fused"))
+    phys = sim.default_phys()
+    n_steps = sim.n_steps_for(a.duration, env.cfg.dt)
+    dev = jax.devices()[0]
+    for b in a.batch:
+        pop = population(b, a.spread)
+        row = dict(batch=b, duration_s=a.duration, dt=env.cfg.dt, block=a.block,
+                   num_warps=a.warps, steps_per_call=a.steps_per_call,
+                   device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))
+        ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
+                                         a.warps)
+        out, comp, run, times = timed(ev, pop, a.repeats)
+        res = dict(row, path="kernel", compile_s=comp, run_s=run, run_s_all=times,
+                   us_per_step=run / n_steps * 1e6, steps_per_s=b * n_steps / run,
+                   realtime_factor=b * a.duration / run,
+                   finite=bool(np.all(np.isfinite(np.asarray(out["cost"])))))
+        if a.check or a.xla:
+            ref_ev = optimize.make_population_eval(env, phys, n_steps)
+            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats)
+            print(json.dumps(dict(row, path="xla", compile_s=rcomp, run_s=rrun,
+                                  run_s_all=rtimes, us_per_step=rrun / n_steps * 1e6,
+                                  steps_per_s=b * n_steps / rrun,
+                                  realtime_factor=b * a.duration / rrun)), flush=True)
+            if a.check:
+                def d(k):
+                    x, y = np.asarray(out[k], np.float64), np.asarray(ref[k], np.float64)
+                    m = np.isfinite(x) & np.isfinite(y)
+                    return float(np.max(np.abs(x[m] - y[m]))) if m.any() else 0.0
+                fell_k, fell_x = np.asarray(out["fell"]), np.asarray(ref["fell"])
+                res.update(
+                    n_fell_kernel=int(fell_k.sum()), n_fell_xla=int(fell_x.sum()),
+                    fell_agree=float(np.mean(fell_k == fell_x)),
+                    max_diff={k: d(k) for k in ("cost", "cot", "t_walk", "final_com",
+                                                "energy_J")},
+                    first_walker={k: [float(np.asarray(out[k]).ravel()[0]),
+                                      float(np.asarray(ref[k]).ravel()[0])]
+                                  for k in ("cost", "cot", "t_walk", "steady")})
+        print(json.dumps(res), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

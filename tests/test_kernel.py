@@ -1,0 +1,131 @@
+"""The step kernel (reflex_mjx.kernel): its scalar program against the XLA step,
+the Triton lowering, and the scalarizer's rules on small functions."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax import lax
+
+from reflex_mjx import kernel, sim
+from reflex_mjx import params as params_lib
+
+
+@pytest.fixture(scope="module")
+def fused():
+    env = sim.make_env(sim.SimConfig(pipeline="fused", fused_stages=False))
+    return env, sim.default_phys()
+
+
+def _scalar_fn(fn, *args):
+    """fn evaluated through the scalarizer with (3,)-vector scalars."""
+    closed = jax.make_jaxpr(fn)(*[a[..., 0] for a in args])
+    objs = []
+    for a in args:
+        o = np.empty(a.shape[:-1], object)
+        for idx in np.ndindex(o.shape):
+            o[idx] = jnp.asarray(a[idx])
+        objs.append(o)
+    outs = kernel.Scalarizer((3,)).run_closed(closed, objs)
+    return [np.stack([np.broadcast_to(np.asarray(x), (3,)) for x in o.ravel()])
+            .reshape(o.shape + (3,)) for o in outs]
+
+
+def test_scalarizer_matches_numpy_semantics():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4, 3, 3)).astype(np.float32)
+    y = rng.normal(size=(3, 5, 3)).astype(np.float32)
+    idx = np.array([2, 0, 1, 1])
+
+    def f(x, y):
+        a = x @ y  # dot_general
+        b = jnp.sum(a, axis=0) + jnp.max(x, axis=1).sum()
+        c = jnp.concatenate([x[idx], x[::-1]], axis=0).T  # gather, rev, transpose
+        d = jnp.zeros((6, 5)).at[1:5].set(a)  # scatter/dynamic_update_slice
+        e = jnp.where(a > 0, jnp.sin(a) * 2.0, jnp.arctan2(a, 1.0 + a * a))
+        g = jnp.pad(b, (1, 2), constant_values=7.0)
+        return a, b, c, d, e, g, jnp.linalg.norm(x, axis=-1), jnp.isfinite(a / (a - a))
+
+    ref = jax.vmap(f, in_axes=-1, out_axes=-1)(x, y)
+    got = _scalar_fn(f, x, y)
+    for r, g in zip(ref, got, strict=True):
+        np.testing.assert_allclose(g.astype(np.float32), np.asarray(r, np.float32),
+                                   rtol=2e-6, atol=2e-6)
+
+
+def test_scalarizer_folds_constants():
+    sc = kernel.Scalarizer((3,))
+    x = jnp.arange(3.0)
+    one, zero = np.float32(1.0), np.float32(0.0)
+    assert sc.elem(lax.mul_p, {}, [x, one]) is x
+    assert sc.elem(lax.add_p, {}, [zero, x]) is x
+    assert sc.elem(lax.mul_p, {}, [np.float32(2.0), np.float32(3.0)]) == 6.0
+    assert sc.elem(lax.select_n_p, {}, [np.bool_(True), zero, x]) is x
+    assert sc.n_ops == 0
+    sc.elem(lax.mul_p, {}, [x, np.float32(2.0)])
+    assert sc.n_ops == 1
+
+
+def test_scalarizer_refuses_traced_indices():
+    def f(x, i):
+        return lax.dynamic_slice(x, (i.astype(jnp.int32),), (1,))
+
+    with pytest.raises(NotImplementedError, match="traced index"):
+        _scalar_fn(f, np.ones((4, 3), np.float32), np.zeros((3,), np.float32))
+
+
+def test_scalar_step_matches_xla_step(fused):
+    """One step of 3 walkers in mid-stance (0.15 s after the start) through the
+    scalar program equals sim.step to float32 rounding: the kernel computes the
+    same thing in another order (sums as pairwise trees, constants folded)."""
+    env, phys = fused
+    x = params_lib.load("assets/params/walk_1p3.toml")
+    pv = jnp.asarray(np.stack([x, x * 1.01, x * 0.99]), jnp.float32)
+    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
+    s = jax.jit(jax.vmap(lambda p: sim.rollout(lean, p, phys, 300)[0]))(pv)
+    ref = jax.vmap(lambda p, st: sim.step(env, p, phys, st)[0])(pv, s)
+    plan = kernel.StepPlan(env, pv[0], phys, jax.tree.map(lambda a: a[0], s))
+    got = kernel.scalar_step(plan, pv, phys, s)
+    names = {"qpos": 1e-6, "qvel": 3e-5, "time": 0}
+    for k, tol in names.items():
+        np.testing.assert_allclose(getattr(got.data, k), getattr(ref.data, k), rtol=0,
+                                   atol=tol * max(1.0, float(jnp.max(jnp.abs(
+                                       getattr(ref.data, k))))))
+    for a, b in zip(jax.tree.leaves((got.muscle, got.contact, got.reflex, got.steady)),
+                    jax.tree.leaves((ref.muscle, ref.contact, ref.reflex, ref.steady)),
+                    strict=True):
+        np.testing.assert_allclose(np.asarray(a, np.float64), np.asarray(b, np.float64),
+                                   rtol=1e-5, atol=1e-6)
+    for a, b in ((got.buf_long, ref.buf_long), (got.buf_mid, ref.buf_mid),
+                 (got.buf_short, ref.buf_short)):
+        np.testing.assert_allclose(a, b, rtol=2e-5, atol=1e-4)
+    assert np.array_equal(got.i, ref.i) and np.array_equal(got.alive, ref.alive)
+    np.testing.assert_allclose(got.energy, ref.energy, rtol=1e-6)
+    # the state the kernel carries: qpos, qvel, muscles, contact, controller,
+    # tracker, bookkeeping; not the derived mjx.Data arrays
+    assert plan.s_size["f"] < 250
+
+
+def test_kernel_refuses_bad_input(fused):
+    env, _ = fused
+    with pytest.raises(ValueError, match="power of two"):
+        kernel.make_rollout(env, 10, block=24)
+    with pytest.raises(ValueError, match="n_steps"):
+        kernel.make_rollout(env, 0)
+    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
+    run = kernel.make_rollout(lean, 10)
+    pv = jnp.asarray(np.tile(params_lib.default_table().nominal, (2, 1)), jnp.float32)
+    with pytest.raises(ValueError, match="pipeline='fused'"):
+        jax.eval_shape(run, pv, sim.default_phys())
+
+
+@pytest.mark.slow
+def test_kernel_lowers_to_one_triton_call(fused):
+    """The whole population evaluation lowers for CUDA (on any machine) with the
+    step kernel as a Triton call inside the loop over launches."""
+    env, phys = fused
+    ev = kernel.make_population_eval(env, phys, 400, block=32, steps_per_call=200)
+    pop = jnp.asarray(np.tile(params_lib.default_table().nominal, (40, 1)), jnp.float32)
+    txt = jax.jit(ev).trace(pop).lower(lowering_platforms=("cuda",)).as_text()
+    assert txt.count("xla.gpu.triton") == 1
+    assert "walker_steps" in txt
