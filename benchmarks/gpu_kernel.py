@@ -78,7 +78,7 @@ def main() -> int:
                    realtime_factor=b * a.duration / run,
                    finite=bool(np.all(np.isfinite(np.asarray(out["cost"])))))
         if a.check or a.xla:
-            ref_ev = optimize.make_population_eval(env, phys, n_steps)
+            ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
             ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats)
             print(json.dumps(dict(row, path="xla", compile_s=rcomp, run_s=rrun,
                                   run_s_all=rtimes, us_per_step=rrun / n_steps * 1e6,

@@ -59,8 +59,8 @@ def mujoco_c_rollout(batch: int, n_steps: int, dt: float, nthread: int | None = 
 
 
 def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll: int = 1,
-               n_devices: int | None = None, params=None, options: dict | None = None
-               ) -> dict:
+               n_devices: int | None = None, params=None, options: dict | None = None,
+               step_kernel: str = "off") -> dict:
     """Time one batched evaluation of the full model (summaries only)."""
     import jax
     import jax.numpy as jnp
@@ -74,7 +74,8 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
     n_steps = sim.n_steps_for(duration, dt)
     devs = jax.local_devices()
     nd = min(n_devices or len(devs), len(devs), batch)
-    ev = optimize.make_population_eval(env, phys, n_steps, nd, unroll=unroll)
+    ev = optimize.make_population_eval(env, phys, n_steps, nd, unroll=unroll,
+                                       step_kernel=step_kernel)
     vec = params_lib.default_table().nominal if params is None else params
     pop = jnp.asarray(np.tile(vec, (batch, 1)), jnp.float32)
     fn = jax.jit(ev)
@@ -104,6 +105,7 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
         "device": f"{devs[0].platform}:{devs[0].device_kind}",
         "n_devices": nd,
         "unroll": unroll,
+        "step_kernel": optimize.use_step_kernel(env, step_kernel),
         "options": dict(options or {}),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "finite": bool(np.all(np.isfinite(np.asarray(out["cost"])))),
@@ -122,7 +124,8 @@ def main(args) -> int:
         args.unroll = optimize.default_unroll()
     for b in args.batch:
         row = run_config(b, args.duration, args.dt, args.repeats, args.unroll,
-                         options=getattr(args, "options", None))
+                         options=getattr(args, "options", None),
+                         step_kernel=getattr(args, "step_kernel", "off"))
         row["date"] = time.strftime("%Y-%m-%d")
         if args.baseline:
             base = mujoco_c_rollout(b, row["n_steps"], args.dt)

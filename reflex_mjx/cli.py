@@ -140,7 +140,7 @@ def cmd_optimize(args) -> int:
     kw = dict(cfg_file)
     for k in ("popsize", "generations", "sigma", "seed", "duration", "checkpoint_every",
               "restart", "stagnation", "dt", "max_wall_s", "chunk", "n_runs",
-              "robust", "robust_noise", "unroll"):
+              "robust", "robust_noise", "unroll", "step_kernel"):
         v = getattr(args, k, None)
         if v is not None:
             kw[k] = v
@@ -325,6 +325,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check-dt", dest="check_dt", type=_positive("check-dt"), nargs="+",
                    metavar="DT", help="also simulate every individual at these time steps "
                    "[s]; the cost is the worst over all rollouts (e.g. 0.00025)")
+    p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
+                   help="evaluate with the step kernel (auto: on GPUs; default off)")
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')
@@ -347,6 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time a MuJoCo C rollout of the same MJCF")
     p.add_argument("--unroll", type=_pos_int("unroll"), default=None,
                    help="scan unroll factor (default: the optimizer's, 1)")
+    p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
+                   default="off", help="evaluate with the step kernel (auto: on GPUs "
+                   "with the fused pipeline; default off)")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help="model option, e.g. pipeline=mjx (the reference pipeline)")
     p.set_defaults(fn=cmd_bench)

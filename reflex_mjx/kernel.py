@@ -68,6 +68,87 @@ def _is_const(x) -> bool:
     return isinstance(x, np.generic)
 
 
+def _np_move(name: str, params: dict, args: list[np.ndarray]) -> np.ndarray | None:
+    """The common data-movement primitives in numpy (None: not one of them)."""
+    x = args[0]
+    if name == "broadcast_in_dim":
+        shape, dims = params["shape"], params["broadcast_dimensions"]
+        sh = [1] * len(shape)
+        for k, d in enumerate(dims):
+            sh[d] = x.shape[k]
+        return np.broadcast_to(x.reshape(sh), shape)
+    if name == "reshape":
+        if params.get("dimensions") is not None:
+            return None
+        return x.reshape(params["new_sizes"])
+    if name == "squeeze":
+        return np.squeeze(x, axis=tuple(params["dimensions"]))
+    if name == "expand_dims":
+        return np.expand_dims(x, tuple(params["dimensions"]))
+    if name == "slice":
+        st = params["strides"] or (1,) * x.ndim
+        return x[tuple(slice(a, b, c) for a, b, c in zip(params["start_indices"],
+                                                          params["limit_indices"], st,
+                                                          strict=True))]
+    if name == "transpose":
+        return np.transpose(x, params["permutation"])
+    if name == "rev":
+        return np.flip(x, axis=tuple(params["dimensions"]))
+    if name == "concatenate":
+        return np.concatenate(args, axis=params["dimension"])
+    if name in ("copy", "copy_p"):
+        return x
+    return None
+
+
+def _np_convert(x, new_dtype, **_):
+    return np.asarray(x).astype(new_dtype)
+
+
+def _np_select(pred, *cases):
+    return cases[int(pred)]
+
+
+# numpy versions of the element-wise primitives that constant folding meets most
+# (the rest go through JAX, which compiles each new signature once)
+_NP = {
+    "add": np.add, "sub": np.subtract, "mul": np.multiply, "div": None, "neg": np.negative,
+    "max": np.maximum, "min": np.minimum, "abs": np.abs, "sign": np.sign,
+    "eq": np.equal, "ne": np.not_equal, "lt": np.less, "le": np.less_equal,
+    "gt": np.greater, "ge": np.greater_equal, "and": None, "or": None, "not": None,
+    "select_n": _np_select, "convert_element_type": _np_convert, "sqrt": np.sqrt,
+    "sin": np.sin, "cos": np.cos, "exp": np.exp, "log": np.log, "square": np.square,
+    "is_finite": np.isfinite, "atan2": np.arctan2, "tanh": np.tanh,
+}
+
+
+def _fold(prim, params: dict, xs: list):
+    """An element-wise primitive on constants, at trace time."""
+    name = prim.name
+    f = _NP.get(name)
+    with np.errstate(all="ignore"):
+        if f is not None and name not in ("convert_element_type", "select_n"):
+            if name in ("sqrt", "sin", "cos", "exp", "log", "tanh", "atan2") and \
+                    any(x.dtype.kind != "f" for x in xs):
+                f = None
+            else:
+                return np.asarray(f(*xs)).astype(_result_dtype(name, xs))[()]
+        if f is not None:
+            out = f(*xs, **params) if name == "convert_element_type" else f(*xs)
+            return np.asarray(out)[()]
+        if name == "integer_pow":
+            return np.asarray(xs[0] ** params["y"]).astype(xs[0].dtype)[()]
+    with jax.ensure_compile_time_eval():
+        out = prim.bind(*[jnp.asarray(x) for x in xs], **params)
+        return np.asarray(out)[()]
+
+
+def _result_dtype(name: str, xs: list):
+    if name in ("eq", "ne", "lt", "le", "gt", "ge", "is_finite"):
+        return np.bool_
+    return xs[-1].dtype if name != "select_n" else xs[1].dtype
+
+
 class Scalarizer:
     """Evaluates jaxprs on object arrays of scalars.
 
@@ -92,9 +173,7 @@ class Scalarizer:
     def elem(self, prim, params: dict, xs: list):
         """One element-wise operation on scalars (constants folded)."""
         if all(_is_const(x) for x in xs) and self.fold:
-            with jax.ensure_compile_time_eval():
-                out = prim.bind(*[jnp.asarray(x) for x in xs], **params)
-                return np.asarray(out)[()]
+            return _fold(prim, params, xs)
         simple = self._simplify(prim.name, xs)
         if simple is not None:
             return simple
@@ -146,6 +225,9 @@ class Scalarizer:
 
     def move(self, prim, params: dict, args: list[np.ndarray], data_pos) -> np.ndarray:
         """A data-movement primitive, evaluated on element ids."""
+        out = _np_move(prim.name, params, args)
+        if out is not None:
+            return out
         with jax.ensure_compile_time_eval():
             return self._move(prim, params, args, data_pos)
 
@@ -575,7 +657,6 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
         i0 = i0_ref[0]
         f_vals = [f_ref[k, :] for k in range(nf)]
         i_vals = [i_ref[k, :] for k in range(ni)]
-        p_vals = [p_ref[k, :] for k in range(npar)]
         outs = (bl_out, bm_out, bs_out)
 
         def read_delay(j, slot):
@@ -586,6 +667,8 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
                 outs[j][slot, k, :] = v
 
         def body(t, carry):
+            # the parameters are read in every step (from L1), not held in registers
+            p_vals = [p_ref[k, :] for k in range(npar)]
             fv, iv = _one_step(plan, sc, i0 + t, list(carry[:nf]), list(carry[nf:]), p_vals,
                                read_delay, write_delay)
             return tuple(fv + iv)

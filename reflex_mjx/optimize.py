@@ -84,6 +84,8 @@ class OptimizeConfig:
         (benchmarks/RESULTS.md, time step).
       unroll: ``lax.scan`` unroll factor of the rollout (None =
         :func:`default_unroll`).
+      step_kernel: "off" (default), "on", or "auto" (on GPUs with the fused pipeline):
+        evaluate the population with the step kernel (:mod:`reflex_mjx.kernel`).
     """
 
     popsize: int = 32
@@ -106,6 +108,7 @@ class OptimizeConfig:
     robust_noise: float = 0.01
     unroll: int | None = None
     check_dts: tuple = ()
+    step_kernel: str = "off"
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -131,6 +134,9 @@ class OptimizeConfig:
         for h in self.check_dts:
             if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
                 raise ValueError(f"check_dts must be positive time steps, got {h!r}")
+        if self.step_kernel not in STEP_KERNEL_MODES:
+            raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, "
+                             f"got {self.step_kernel!r}")
         if self.n_runs > 1 and self.restart != "none":
             raise ValueError("several runs at once (n_runs > 1) need restart='none'")
 
@@ -188,19 +194,40 @@ def worst_of(evals):
     return evaluate
 
 
+STEP_KERNEL_MODES = ("auto", "on", "off")
+
+
+def use_step_kernel(env: sim.Env, mode: str = "auto") -> bool:
+    """Whether a population is evaluated with the step kernel
+    (:mod:`reflex_mjx.kernel`): "on", "off", or "auto" = on GPUs with the fused
+    pipeline (the kernel is a Triton kernel; elsewhere only Pallas' slow
+    interpreter runs it)."""
+    if mode not in STEP_KERNEL_MODES:
+        raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, got {mode!r}")
+    if mode == "auto":
+        return jax.default_backend() == "gpu" and env.cfg.pipeline == "fused"
+    if mode == "on" and env.cfg.pipeline != "fused":
+        raise ValueError("step_kernel='on' needs pipeline='fused', got "
+                         f"{env.cfg.pipeline!r}")
+    return mode == "on"
+
+
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
                          n_devices: int = 1, chunk: int | None = None, unroll: int = 1,
-                         offsets: np.ndarray | None = None):
+                         offsets: np.ndarray | None = None, step_kernel: str = "off"):
     """Function (P, 48) values -> dict of (P,) summaries, sharded over devices.
 
     The population is padded to a multiple of ``n_devices`` (padding repeats the
     last individual and is dropped again). With ``offsets`` (R, 48) every
     individual is simulated R times with those parameter offsets (clipped to the
-    bounds) and scored by its worst replica (:func:`worst_replica`). Not jitted:
-    call inside a jit.
+    bounds) and scored by its worst replica (:func:`worst_replica`).
+    ``step_kernel`` (:func:`use_step_kernel`) runs each device's walkers through
+    the step kernel instead of the vmapped XLA step. Not jitted: call inside a
+    jit.
     """
     if offsets is not None and len(offsets) > 1:
-        inner = make_population_eval(env, phys, n_steps, n_devices, chunk, unroll)
+        inner = make_population_eval(env, phys, n_steps, n_devices, chunk, unroll,
+                                     step_kernel=step_kernel)
         off = jnp.asarray(offsets)
         lo, hi = (jnp.asarray(env.table.lo, jnp.float32), jnp.asarray(env.table.hi, jnp.float32))
 
@@ -223,6 +250,11 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         if chunk is not None and b > chunk:
             return jax.lax.map(eval_one, pop, batch_size=chunk)
         return jax.vmap(eval_one)(pop)
+
+    if use_step_kernel(env, step_kernel):
+        from reflex_mjx import kernel
+
+        eval_local = kernel.make_population_eval(env, phys, n_steps, keys=keys)  # noqa: F811
 
     if n_devices <= 1:
         return eval_local
@@ -299,12 +331,15 @@ class Optimizer:
         offsets = replica_offsets(self.table, self.cfg.robust, self.cfg.robust_noise,
                                   self.cfg.seed)
         unroll = self.cfg.unroll or default_unroll()
+        sk = self.cfg.step_kernel
         evaluate = make_population_eval(self.env, self.phys, self.n_steps, self.n_devices,
-                                        self.cfg.chunk, offsets=offsets, unroll=unroll)
+                                        self.cfg.chunk, offsets=offsets, unroll=unroll,
+                                        step_kernel=sk)
         if not self.check_envs:
             return evaluate
         return worst_of([evaluate] + [make_population_eval(env, self.phys, n, self.n_devices,
-                                                           self.cfg.chunk, unroll=unroll)
+                                                           self.cfg.chunk, unroll=unroll,
+                                                           step_kernel=sk)
                                       for env, n in self.check_envs])
 
     def _generation_fn(self, popsize: int):

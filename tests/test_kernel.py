@@ -75,14 +75,22 @@ def test_scalarizer_refuses_traced_indices():
 
 
 def test_scalar_step_matches_xla_step(fused):
-    """One step of 3 walkers in mid-stance (0.15 s after the start) through the
-    scalar program equals sim.step to float32 rounding: the kernel computes the
-    same thing in another order (sums as pairwise trees, constants folded)."""
+    """One step of 3 walkers through the scalar program equals sim.step to float32
+    rounding: the kernel computes the same thing in another order (sums as
+    pairwise trees, constants folded). The walkers start 1-2 cm in the ground with
+    random velocities, so that both feet's contact springs, friction and
+    damping, the muscles and the reflexes are all at work."""
     env, phys = fused
     x = params_lib.load("assets/params/walk_1p3.toml")
     pv = jnp.asarray(np.stack([x, x * 1.01, x * 0.99]), jnp.float32)
-    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
-    s = jax.jit(jax.vmap(lambda p: sim.rollout(lean, p, phys, 300)[0]))(pv)
+    s = jax.jit(jax.vmap(lambda p: sim.init_state(env, p, phys)))(pv)
+    rng = np.random.default_rng(1)
+    d = s.data
+    qpos = d.qpos.at[:, 2].add(-jnp.asarray([0.01, 0.015, 0.02]))
+    qvel = d.qvel + jnp.asarray(0.3 * rng.standard_normal(d.qvel.shape), jnp.float32)
+    act = s.muscle.act + jnp.asarray(rng.uniform(0, 0.5, s.muscle.act.shape), jnp.float32)
+    s = s.replace(data=d.replace(qpos=qpos, qvel=qvel),
+                  muscle=s.muscle.replace(act=act), i=s.i + 7)
     ref = jax.vmap(lambda p, st: sim.step(env, p, phys, st)[0])(pv, s)
     plan = kernel.StepPlan(env, pv[0], phys, jax.tree.map(lambda a: a[0], s))
     got = kernel.scalar_step(plan, pv, phys, s)
@@ -129,3 +137,20 @@ def test_kernel_lowers_to_one_triton_call(fused):
     txt = jax.jit(ev).trace(pop).lower(lowering_platforms=("cuda",)).as_text()
     assert txt.count("xla.gpu.triton") == 1
     assert "walker_steps" in txt
+
+
+def test_step_kernel_modes(fused):
+    from reflex_mjx import optimize
+
+    env, _ = fused
+    assert not optimize.use_step_kernel(env, "off")
+    assert optimize.use_step_kernel(env, "on")
+    assert optimize.use_step_kernel(env, "auto") == (jax.default_backend() == "gpu")
+    with pytest.raises(ValueError, match="step_kernel"):
+        optimize.use_step_kernel(env, "yes")
+    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
+    assert not optimize.use_step_kernel(lean, "auto")
+    with pytest.raises(ValueError, match="pipeline='fused'"):
+        optimize.use_step_kernel(lean, "on")
+    with pytest.raises(ValueError, match="step_kernel"):
+        optimize.OptimizeConfig(step_kernel="fast").validate()
