@@ -5,7 +5,7 @@ run one after the other; at CMA-ES population sizes (16-64 walkers, one or two
 warps per kernel) the step time is the sum of their latencies, not the work
 (benchmarks/RESULTS.md). This module runs many steps in one kernel instead:
 
-* :func:`scalarize` evaluates the jaxpr of one walker's step
+* :class:`Scalarizer` evaluates the jaxpr of one walker's step
   (:func:`reflex_mjx.sim.step_core`) element by element: every array of the
   step becomes a numpy object array of scalars, each scalar either a constant
   (folded at trace time, so the model's structural zeros and ones vanish) or a
@@ -32,7 +32,6 @@ it too, but compiles for minutes.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -357,19 +356,8 @@ def const_array(x, dtype) -> np.ndarray:
     return out
 
 
-def scalarize(fn: Callable, example_args: tuple, shape: tuple[int, ...]
-              ) -> Callable[[list[np.ndarray]], list[np.ndarray]]:
-    """Trace ``fn`` (flat array arguments, flat array results) once and return
-    a function of object arrays (one per argument) to object arrays."""
-    closed = jax.make_jaxpr(fn)(*example_args)
-
-    def run(args):
-        return Scalarizer(shape).run_closed(closed, args)
-
-    return run
-
-
 def objects(values: list) -> np.ndarray:
+    """1-d object array of the given scalars."""
     a = np.empty(len(values), object)
     for k, v in enumerate(values):
         a[k] = v
@@ -379,8 +367,10 @@ def objects(values: list) -> np.ndarray:
 # ---------------------------------------------------------------------------
 # the rollout kernel
 # ---------------------------------------------------------------------------
-def _flat_layout(leaves) -> list[tuple[int, tuple[int, ...], Any]]:
-    """(offset, shape, dtype) of each leaf in one flat vector per dtype group."""
+def _flat_layout(leaves) -> tuple[list[tuple[str, int, tuple[int, ...], Any]], dict]:
+    """(group, offset, shape, dtype) of each leaf in one flat vector per dtype
+    group ("f": float32, "i": int32, which also holds booleans), and the groups'
+    sizes."""
     offs = {"f": 0, "i": 0}
     lay = []
     for x in leaves:
@@ -692,9 +682,7 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
                    *[jax.ShapeDtypeStruct((dlen[j], dsz[j], Bp), jnp.float32)
                      for j in range(3)]),
         grid=grid,
-        in_specs=[pl.BlockSpec(memory_space=pl.ANY) if False else
-                  pl.BlockSpec((1,), lambda j: (0,)),
-                  col(nf), col(ni), col(npar), buf(0), buf(1), buf(2)],
+        in_specs=[pl.BlockSpec((1,), lambda j: (0,)), col(nf), col(ni), col(npar), buf(0), buf(1), buf(2)],
         out_specs=(col(nf), col(ni), buf(0), buf(1), buf(2)),
         input_output_aliases={4: 2, 5: 3, 6: 4},
         compiler_params=params,
