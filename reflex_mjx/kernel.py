@@ -105,7 +105,9 @@ def _np_convert(x, new_dtype, **_):
 
 
 def _np_select(pred, *cases):
-    return cases[int(pred)]
+    if np.ndim(pred) == 0:
+        return cases[int(pred)]
+    return np.choose(np.asarray(pred).astype(np.int32), np.broadcast_arrays(*cases))
 
 
 # numpy versions of the element-wise primitives that constant folding meets most
@@ -122,19 +124,31 @@ _NP = {
 
 
 def _fold(prim, params: dict, xs: list):
-    """An element-wise primitive on constants, at trace time."""
+    """An element-wise primitive on constants (numpy scalars) at trace time, or
+    on numpy arrays."""
     name = prim.name
     f = _NP.get(name)
     with np.errstate(all="ignore"):
         if f is not None and name not in ("convert_element_type", "select_n"):
             if name in ("sqrt", "sin", "cos", "exp", "log", "tanh", "atan2") and \
-                    any(x.dtype.kind != "f" for x in xs):
+                    any(np.asarray(x).dtype.kind != "f" for x in xs):
                 f = None
             else:
                 return np.asarray(f(*xs)).astype(_result_dtype(name, xs))[()]
         if f is not None:
             out = f(*xs, **params) if name == "convert_element_type" else f(*xs)
             return np.asarray(out)[()]
+        if name == "and":
+            return np.asarray(np.logical_and(*xs) if xs[0].dtype == np.bool_
+                              else np.bitwise_and(*xs))[()]
+        if name == "or":
+            return np.asarray(np.logical_or(*xs) if xs[0].dtype == np.bool_
+                              else np.bitwise_or(*xs))[()]
+        if name == "not":
+            return np.asarray(np.logical_not(xs[0]) if xs[0].dtype == np.bool_
+                              else np.invert(xs[0]))[()]
+        if name == "div" and all(np.asarray(x).dtype.kind == "f" for x in xs):
+            return np.asarray(np.divide(*xs)).astype(np.asarray(xs[0]).dtype)[()]
         if name == "integer_pow":
             return np.asarray(xs[0] ** params["y"]).astype(xs[0].dtype)[()]
     with jax.ensure_compile_time_eval():
@@ -145,7 +159,7 @@ def _fold(prim, params: dict, xs: list):
 def _result_dtype(name: str, xs: list):
     if name in ("eq", "ne", "lt", "le", "gt", "ge", "is_finite"):
         return np.bool_
-    return xs[-1].dtype if name != "select_n" else xs[1].dtype
+    return np.asarray(xs[-1]).dtype
 
 
 class Scalarizer:
@@ -155,15 +169,21 @@ class Scalarizer:
       shape: shape of a non-constant scalar (``(block,)``).
       fold: evaluate operations on constants at trace time (always true in
         practice; False only for tests of the folding itself).
+      numpy: the non-constant scalars are numpy arrays and are computed with
+        numpy where it has the operation (an eager check of the program on the
+        host that compiles nothing).
     """
 
-    def __init__(self, shape: tuple[int, ...], fold: bool = True):
+    def __init__(self, shape: tuple[int, ...], fold: bool = True, numpy: bool = False):
         self.shape = shape
         self.fold = fold
+        self.numpy = numpy
         self.n_ops = 0
 
     # -- single elements ----------------------------------------------------
     def splat(self, c) -> jax.Array:
+        if self.numpy:
+            return np.full(self.shape, c, dtype=c.dtype)
         return jnp.full(self.shape, c, dtype=c.dtype)
 
     def as_value(self, x):
@@ -177,6 +197,8 @@ class Scalarizer:
         if simple is not None:
             return simple
         self.n_ops += 1
+        if self.numpy:
+            return np.broadcast_to(np.asarray(_fold(prim, params, xs)), self.shape)
         return prim.bind(*[self.as_value(x) for x in xs], **params)
 
     @staticmethod
@@ -517,16 +539,19 @@ def _dtype(v):
     return v.dtype
 
 
-def scalar_step(plan: StepPlan, pvecs, phys, s):
+def scalar_step(plan: StepPlan, pvecs, phys, s, numpy: bool = True):
     """One step of a batch (leading axis) of walkers through the scalar program,
-    without a kernel (runs eagerly or under jit on any backend): the next
-    state, for checks against :func:`reflex_mjx.sim.step`. Leaves that
-    the kernel does not carry keep their values."""
+    without a kernel: the next state, for checks against
+    :func:`reflex_mjx.sim.step`. ``numpy`` computes on the host with numpy
+    (nothing compiles); otherwise with JAX (eagerly, or under a jit). Leaves
+    that the kernel does not carry keep their values."""
     B = pvecs.shape[0]
     f, i = jax.vmap(plan.pack_state)(s)
     P = jax.vmap(lambda pv: plan.pack_params(pv, phys))(pvecs)
+    if numpy:
+        f, i, P = np.asarray(f), np.asarray(i), np.asarray(P)
     bufs = [b.reshape(B, b.shape[1], -1) for b in (s.buf_long, s.buf_mid, s.buf_short)]
-    sc = Scalarizer((B,))
+    sc = Scalarizer((B,), numpy=numpy)
 
     def read_delay(j, slot):
         return [bufs[j][:, slot, k] for k in range(bufs[j].shape[2])]

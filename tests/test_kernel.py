@@ -91,7 +91,10 @@ def test_scalar_step_matches_xla_step(fused):
     act = s.muscle.act + jnp.asarray(rng.uniform(0, 0.5, s.muscle.act.shape), jnp.float32)
     s = s.replace(data=d.replace(qpos=qpos, qvel=qvel),
                   muscle=s.muscle.replace(act=act), i=s.i + 7)
-    ref = jax.vmap(lambda p, st: sim.step(env, p, phys, st)[0])(pv, s)
+    # reference: the XLA step of the lean pipeline (compiles in a few seconds;
+    # it agrees with the fused one to float32 rounding, tests/test_sim.py)
+    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
+    ref = jax.jit(jax.vmap(lambda p, st: sim.step(lean, p, phys, st)[0]))(pv, s)
     plan = kernel.StepPlan(env, pv[0], phys, jax.tree.map(lambda a: a[0], s))
     got = kernel.scalar_step(plan, pv, phys, s)
     names = {"qpos": 1e-6, "qvel": 3e-5, "time": 0}
