@@ -60,6 +60,8 @@ def main() -> int:
     ap.add_argument("--spread", type=float, default=0.02)
     ap.add_argument("--check", action="store_true", help="also run the XLA path and compare")
     ap.add_argument("--xla", action="store_true", help="also time the XLA path")
+    ap.add_argument("--xla-only", dest="xla_only", action="store_true",
+                    help="time only the XLA path")
     a = ap.parse_args()
     env = sim.make_env(sim.SimConfig(pipeline="fused"))
     phys = sim.default_phys()
@@ -70,6 +72,14 @@ def main() -> int:
         row = dict(batch=b, duration_s=a.duration, dt=env.cfg.dt, block=a.block,
                    num_warps=a.warps, steps_per_call=a.steps_per_call,
                    device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))
+        if a.xla_only:
+            ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
+            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats)
+            print(json.dumps(dict(row, path="xla", compile_s=rcomp, run_s=rrun,
+                                  run_s_all=rtimes, us_per_step=rrun / n_steps * 1e6,
+                                  steps_per_s=b * n_steps / rrun,
+                                  realtime_factor=b * a.duration / rrun)), flush=True)
+            continue
         ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
                                          a.warps)
         out, comp, run, times = timed(ev, pop, a.repeats)
