@@ -4,7 +4,8 @@ One JSON line per configuration: path ("kernel" or "xla"), batch, duration_s,
 block, num_warps, steps_per_call, compile_s, run_s (median), us_per_step,
 steps_per_s, realtime_factor; with --check, the largest differences of the
 summaries (cost, CoT, walk time, final COM) between the two paths on the same
-population, and whether the fall decisions agree.
+population, and whether the fall decisions agree. Walker 0 is the shipped gait
+unperturbed (its summary is printed on every kernel line).
 
 usage: python benchmarks/gpu_kernel.py --batch 64 4096 --duration 20 [--check]
        [--block 32] [--warps 1] [--steps-per-call 2000] [--xla]
@@ -86,7 +87,10 @@ def main() -> int:
         res = dict(row, path="kernel", compile_s=comp, run_s=run, run_s_all=times,
                    us_per_step=run / n_steps * 1e6, steps_per_s=b * n_steps / run,
                    realtime_factor=b * a.duration / run,
-                   finite=bool(np.all(np.isfinite(np.asarray(out["cost"])))))
+                   finite=bool(np.all(np.isfinite(np.asarray(out["cost"])))),
+                   walker0={k: float(np.asarray(out[k]).ravel()[0])
+                            for k in ("cost", "cot", "t_walk", "steady", "n_strikes")},
+                   n_fell=int(np.asarray(out["fell"]).sum()))
         if a.check or a.xla:
             ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
             ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats)
