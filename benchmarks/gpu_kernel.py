@@ -38,10 +38,15 @@ def population(batch: int, spread: float, seed: int = 0) -> jnp.ndarray:
     return jnp.asarray(np.asarray(params_lib.from_unit(zs, table)), jnp.float32)
 
 
-def timed(fn, pop, repeats):
+def timed(fn, pop, repeats, tag=""):
     t0 = time.perf_counter()
-    c = jax.jit(fn).lower(pop).compile()
+    low = jax.jit(fn).lower(pop)
+    lower_s = time.perf_counter() - t0
+    c = low.compile()
     compile_s = time.perf_counter() - t0
+    # printed at once, so that a call cut short still tells where the time went
+    print(json.dumps({"event": "compiled", "tag": tag, "batch": int(pop.shape[0]),
+                      "lower_s": lower_s, "compile_s": compile_s}), flush=True)
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -75,7 +80,7 @@ def main() -> int:
                    device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))
         if a.xla_only:
             ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
-            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats)
+            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats, "xla")
             print(json.dumps(dict(row, path="xla", compile_s=rcomp, run_s=rrun,
                                   run_s_all=rtimes, us_per_step=rrun / n_steps * 1e6,
                                   steps_per_s=b * n_steps / rrun,
@@ -83,7 +88,7 @@ def main() -> int:
             continue
         ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
                                          a.warps)
-        out, comp, run, times = timed(ev, pop, a.repeats)
+        out, comp, run, times = timed(ev, pop, a.repeats, "kernel")
         res = dict(row, path="kernel", compile_s=comp, run_s=run, run_s_all=times,
                    us_per_step=run / n_steps * 1e6, steps_per_s=b * n_steps / run,
                    realtime_factor=b * a.duration / run,
@@ -93,7 +98,7 @@ def main() -> int:
                    n_fell=int(np.asarray(out["fell"]).sum()))
         if a.check or a.xla:
             ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
-            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats)
+            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats, "xla")
             print(json.dumps(dict(row, path="xla", compile_s=rcomp, run_s=rrun,
                                   run_s_all=rtimes, us_per_step=rrun / n_steps * 1e6,
                                   steps_per_s=b * n_steps / rrun,

@@ -15,6 +15,7 @@ k() { local lim=$1; shift; [ "$lim" -gt "$(left)" ] && lim=$(left)
       echo "== $* (t=$(( $(date +%s) - t0 )) s, limit $lim s)" >&2
       timeout "$lim" python3 benchmarks/gpu_kernel.py "$@" 2>&1 \
       | grep '^{\|rror\|riton' | tee -a "$out/gpu_kernel.jsonl"; }
+k 200 --batch 64 --duration 0.5 --steps-per-call 500 --repeats 2
 k 240 --batch 64 --duration 2 --check --repeats 2
 k 150 --batch 64 4096 --duration 20 --repeats 2
 k 120 --batch 64 --duration 20 --repeats 2 --xla-only
