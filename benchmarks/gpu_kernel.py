@@ -73,18 +73,24 @@ def main() -> int:
     phys = sim.default_phys()
     n_steps = sim.n_steps_for(a.duration, env.cfg.dt)
     dev = jax.devices()[0]
+
+    def time_xla(pop, row):
+        """The XLA step on the same population: prints its line, returns its summaries."""
+        b = pop.shape[0]
+        ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
+        ref, comp, run, times = timed(ref_ev, pop, a.repeats, "xla")
+        print(json.dumps(dict(row, path="xla", compile_s=comp, run_s=run, run_s_all=times,
+                              us_per_step=run / n_steps * 1e6, steps_per_s=b * n_steps / run,
+                              realtime_factor=b * a.duration / run)), flush=True)
+        return ref
+
     for b in a.batch:
         pop = population(b, a.spread)
         row = dict(batch=b, duration_s=a.duration, dt=env.cfg.dt, block=a.block,
                    num_warps=a.warps, steps_per_call=a.steps_per_call,
                    device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))
         if a.xla_only:
-            ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
-            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats, "xla")
-            print(json.dumps(dict(row, path="xla", compile_s=rcomp, run_s=rrun,
-                                  run_s_all=rtimes, us_per_step=rrun / n_steps * 1e6,
-                                  steps_per_s=b * n_steps / rrun,
-                                  realtime_factor=b * a.duration / rrun)), flush=True)
+            time_xla(pop, row)
             continue
         ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
                                          a.warps)
@@ -97,12 +103,7 @@ def main() -> int:
                             for k in ("cost", "cot", "t_walk", "steady", "n_strikes")},
                    n_fell=int(np.asarray(out["fell"]).sum()))
         if a.check or a.xla:
-            ref_ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="off")
-            ref, rcomp, rrun, rtimes = timed(ref_ev, pop, a.repeats, "xla")
-            print(json.dumps(dict(row, path="xla", compile_s=rcomp, run_s=rrun,
-                                  run_s_all=rtimes, us_per_step=rrun / n_steps * 1e6,
-                                  steps_per_s=b * n_steps / rrun,
-                                  realtime_factor=b * a.duration / rrun)), flush=True)
+            ref = time_xla(pop, row)
             if a.check:
                 def d(k):
                     x, y = np.asarray(out[k], np.float64), np.asarray(ref[k], np.float64)

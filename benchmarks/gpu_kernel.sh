@@ -1,12 +1,18 @@
 #!/usr/bin/env bash
-# The step kernel on the GPU in one device call: correctness against the XLA
-# step (64 x 2 s), per-step latency and throughput of the kernel (64 and 4096 x
-# 20 s), then the XLA step at the same sizes and a second kernel shape while
-# time is left (each line is appended to OUTDIR/gpu_kernel.jsonl as measured).
-# usage: bash benchmarks/gpu_kernel.sh OUTDIR [seconds available, default 520]
+# The step kernel on the GPU in one device call, each line appended to
+# OUTDIR/gpu_kernel.jsonl as measured (compile times print on their own line
+# first). Every run is bounded by the seconds left of BUDGET.
+#   full (default): the kernel's compile and a 0.5 s run, a 64 x 2 s check
+#     against the XLA step, the kernel at 64 and 4096 x 20 s, the XLA step at the
+#     same sizes, a second kernel shape.
+#   short: the 0.5 s run, the kernel at 64 and 4096 x 20 s (walker 0 is the
+#     shipped gait, whose summary checks the result), then the check.
+# A call of 2026-12-15 (H200, 190 s, no compile line then) returned nothing.
+# usage: bash benchmarks/gpu_kernel.sh OUTDIR [BUDGET seconds, default 520] [full|short]
 set -u
 out=$1
 budget=${2:-520}
+mode=${3:-full}
 source benchmarks/gpu_setup.sh
 t0=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - t0) )); }
@@ -16,9 +22,14 @@ k() { local lim=$1; shift; [ "$lim" -gt "$(left)" ] && lim=$(left)
       timeout "$lim" python3 benchmarks/gpu_kernel.py "$@" 2>&1 \
       | grep '^{\|rror\|riton' | tee -a "$out/gpu_kernel.jsonl"; }
 k 200 --batch 64 --duration 0.5 --steps-per-call 500 --repeats 2
-k 240 --batch 64 --duration 2 --check --repeats 2
-k 150 --batch 64 4096 --duration 20 --repeats 2
-k 120 --batch 64 --duration 20 --repeats 2 --xla-only
-k 100 --batch 4096 --duration 20 --repeats 2 --xla-only
-k 100 --batch 64 --duration 20 --repeats 2 --block 64 --warps 2 --steps-per-call 40000
+if [ "$mode" = short ]; then
+  k 400 --batch 64 4096 --duration 20 --repeats 2
+  k 200 --batch 64 --duration 2 --check --repeats 1
+else
+  k 240 --batch 64 --duration 2 --check --repeats 2
+  k 150 --batch 64 4096 --duration 20 --repeats 2
+  k 120 --batch 64 --duration 20 --repeats 2 --xla-only
+  k 100 --batch 4096 --duration 20 --repeats 2 --xla-only
+  k 100 --batch 64 --duration 20 --repeats 2 --block 64 --warps 2 --steps-per-call 40000
+fi
 echo "done t=$(( $(date +%s) - t0 )) s" >&2
