@@ -51,13 +51,12 @@ from jax.extend import core as jcore
 _MOVE = {
     "broadcast_in_dim": (0,), "reshape": (0,), "squeeze": (0,), "slice": (0,),
     "transpose": (0,), "rev": (0,), "concatenate": None, "stack": None,
-    "expand_dims": (0,), "pad": (0, 1), "gather": (0,), "scatter": (0, 2),
-    "dynamic_slice": (0,), "dynamic_update_slice": (0, 1), "copy": (0,), "copy_p": (0,),
+    "pad": (0, 1), "gather": (0,), "scatter": (0, 2), "dynamic_slice": (0,),
+    "dynamic_update_slice": (0, 1), "copy": (0,),
 }
 _CALLS = {"jit": "jaxpr", "pjit": "jaxpr", "closed_call": "call_jaxpr",
-          "core_call": "call_jaxpr", "custom_jvp_call": "call_jaxpr",
-          "custom_vjp_call": "call_jaxpr", "custom_vjp_call_jaxpr": "fun_jaxpr",
-          "remat": "jaxpr", "checkpoint": "jaxpr"}
+          "custom_jvp_call": "call_jaxpr", "custom_vjp_call": "call_jaxpr",
+          "custom_vjp_call_jaxpr": "fun_jaxpr", "checkpoint": "jaxpr"}
 _IDENTITY = {"optimization_barrier"}
 _REDUCE = {"reduce_sum": lax.add_p, "reduce_max": lax.max_p, "reduce_min": lax.min_p,
            "reduce_and": lax.and_p, "reduce_or": lax.or_p, "reduce_prod": lax.mul_p}
@@ -82,8 +81,6 @@ def _np_move(name: str, params: dict, args: list[np.ndarray]) -> np.ndarray | No
         return x.reshape(params["new_sizes"])
     if name == "squeeze":
         return np.squeeze(x, axis=tuple(params["dimensions"]))
-    if name == "expand_dims":
-        return np.expand_dims(x, tuple(params["dimensions"]))
     if name == "slice":
         st = params["strides"] or (1,) * x.ndim
         return x[tuple(slice(a, b, c) for a, b, c in zip(params["start_indices"],
@@ -95,13 +92,9 @@ def _np_move(name: str, params: dict, args: list[np.ndarray]) -> np.ndarray | No
         return np.flip(x, axis=tuple(params["dimensions"]))
     if name == "concatenate":
         return np.concatenate(args, axis=params["dimension"])
-    if name in ("copy", "copy_p"):
+    if name == "copy":
         return x
     return None
-
-
-def _np_convert(x, new_dtype, **_):
-    return np.asarray(x).astype(new_dtype)
 
 
 def _np_select(pred, *cases):
@@ -111,16 +104,19 @@ def _np_select(pred, *cases):
 
 
 # numpy versions of the element-wise primitives that constant folding meets most
-# (the rest go through JAX, which compiles each new signature once)
+# (the rest go through JAX, which compiles each new signature once); the bitwise
+# functions are the logical ones on booleans
 _NP = {
-    "add": np.add, "sub": np.subtract, "mul": np.multiply, "div": None, "neg": np.negative,
-    "max": np.maximum, "min": np.minimum, "abs": np.abs, "sign": np.sign,
-    "eq": np.equal, "ne": np.not_equal, "lt": np.less, "le": np.less_equal,
-    "gt": np.greater, "ge": np.greater_equal, "and": None, "or": None, "not": None,
-    "select_n": _np_select, "convert_element_type": _np_convert, "sqrt": np.sqrt,
+    "add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.divide,
+    "neg": np.negative, "max": np.maximum, "min": np.minimum, "abs": np.abs,
+    "sign": np.sign, "eq": np.equal, "ne": np.not_equal, "lt": np.less,
+    "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
+    "and": np.bitwise_and, "or": np.bitwise_or, "not": np.invert, "sqrt": np.sqrt,
     "sin": np.sin, "cos": np.cos, "exp": np.exp, "log": np.log, "square": np.square,
     "is_finite": np.isfinite, "atan2": np.arctan2, "tanh": np.tanh,
 }
+# numpy matches XLA on these for floats only (integer division truncates in XLA)
+_FLOAT_ONLY = {"div", "sqrt", "sin", "cos", "exp", "log", "tanh", "atan2"}
 
 
 def _fold(prim, params: dict, xs: list):
@@ -128,29 +124,17 @@ def _fold(prim, params: dict, xs: list):
     on numpy arrays."""
     name = prim.name
     f = _NP.get(name)
+    if name in _FLOAT_ONLY and any(np.asarray(x).dtype.kind != "f" for x in xs):
+        f = None
     with np.errstate(all="ignore"):
-        if f is not None and name not in ("convert_element_type", "select_n"):
-            if name in ("sqrt", "sin", "cos", "exp", "log", "tanh", "atan2") and \
-                    any(np.asarray(x).dtype.kind != "f" for x in xs):
-                f = None
-            else:
-                return np.asarray(f(*xs)).astype(_result_dtype(name, xs))[()]
-        if f is not None:
-            out = f(*xs, **params) if name == "convert_element_type" else f(*xs)
-            return np.asarray(out)[()]
-        if name == "and":
-            return np.asarray(np.logical_and(*xs) if xs[0].dtype == np.bool_
-                              else np.bitwise_and(*xs))[()]
-        if name == "or":
-            return np.asarray(np.logical_or(*xs) if xs[0].dtype == np.bool_
-                              else np.bitwise_or(*xs))[()]
-        if name == "not":
-            return np.asarray(np.logical_not(xs[0]) if xs[0].dtype == np.bool_
-                              else np.invert(xs[0]))[()]
-        if name == "div" and all(np.asarray(x).dtype.kind == "f" for x in xs):
-            return np.asarray(np.divide(*xs)).astype(np.asarray(xs[0]).dtype)[()]
+        if name == "convert_element_type":
+            return np.asarray(xs[0]).astype(params["new_dtype"])[()]
+        if name == "select_n":
+            return np.asarray(_np_select(*xs))[()]
         if name == "integer_pow":
-            return np.asarray(xs[0] ** params["y"]).astype(xs[0].dtype)[()]
+            return np.asarray(xs[0] ** params["y"]).astype(np.asarray(xs[0]).dtype)[()]
+        if f is not None:
+            return np.asarray(f(*xs)).astype(_result_dtype(name, xs))[()]
     with jax.ensure_compile_time_eval():
         out = prim.bind(*[jnp.asarray(x) for x in xs], **params)
         return np.asarray(out)[()]
@@ -727,8 +711,9 @@ def make_population_eval(env, phys, n_steps: int, block: int = 32,
                          steps_per_call: int = 2000, num_warps: int = 1,
                          interpret: bool = False, keys=None):
     """Function (P, 48) values -> dict of (P,) summaries (:func:`sim.summarize`)
-    computed with the step kernel; a drop-in for
-    :func:`reflex_mjx.optimize.make_population_eval` on one GPU. Not jitted."""
+    computed with the step kernel on one device (what
+    :func:`reflex_mjx.optimize.make_population_eval` runs on each device with
+    ``step_kernel``). Not jitted."""
     from reflex_mjx import sim
 
     run = make_rollout(env, n_steps, block, steps_per_call, num_warps=num_warps,

@@ -134,9 +134,7 @@ class OptimizeConfig:
         for h in self.check_dts:
             if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
                 raise ValueError(f"check_dts must be positive time steps, got {h!r}")
-        if self.step_kernel not in STEP_KERNEL_MODES:
-            raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, "
-                             f"got {self.step_kernel!r}")
+        check_step_kernel_mode(self.step_kernel)
         if self.n_runs > 1 and self.restart != "none":
             raise ValueError("several runs at once (n_runs > 1) need restart='none'")
 
@@ -197,13 +195,17 @@ def worst_of(evals):
 STEP_KERNEL_MODES = ("auto", "on", "off")
 
 
+def check_step_kernel_mode(mode: str) -> None:
+    if mode not in STEP_KERNEL_MODES:
+        raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, got {mode!r}")
+
+
 def use_step_kernel(env: sim.Env, mode: str = "auto") -> bool:
     """Whether a population is evaluated with the step kernel
     (:mod:`reflex_mjx.kernel`): "on", "off", or "auto" = on GPUs with the fused
     pipeline (the kernel is a Triton kernel; elsewhere only Pallas' slow
     interpreter runs it)."""
-    if mode not in STEP_KERNEL_MODES:
-        raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, got {mode!r}")
+    check_step_kernel_mode(mode)
     if mode == "auto":
         return jax.default_backend() == "gpu" and env.cfg.pipeline == "fused"
     if mode == "on" and env.cfg.pipeline != "fused":
@@ -245,16 +247,16 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         out = sim.evaluate(env, pv, phys, n_steps, unroll=unroll)
         return {k: out[k] for k in keys}
 
-    def eval_local(pop):
-        b = pop.shape[0]
-        if chunk is not None and b > chunk:
-            return jax.lax.map(eval_one, pop, batch_size=chunk)
-        return jax.vmap(eval_one)(pop)
-
     if use_step_kernel(env, step_kernel):
         from reflex_mjx import kernel
 
-        eval_local = kernel.make_population_eval(env, phys, n_steps, keys=keys)  # noqa: F811
+        eval_local = kernel.make_population_eval(env, phys, n_steps, keys=keys)
+    else:
+        def eval_local(pop):
+            b = pop.shape[0]
+            if chunk is not None and b > chunk:
+                return jax.lax.map(eval_one, pop, batch_size=chunk)
+            return jax.vmap(eval_one)(pop)
 
     if n_devices <= 1:
         return eval_local
