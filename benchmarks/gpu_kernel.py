@@ -8,7 +8,7 @@ population, and whether the fall decisions agree. Walker 0 is the shipped gait
 unperturbed (its summary is printed on every kernel line).
 
 usage: python benchmarks/gpu_kernel.py --batch 64 4096 --duration 20 [--check]
-       [--block 32] [--warps 1] [--steps-per-call 2000] [--xla]
+       [--block 1] [--warps 1] [--steps-per-call 2000] [--xla]
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--batch", type=int, nargs="+", default=[64])
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--block", type=int, default=32)
+    ap.add_argument("--block", type=int, default=1)
     ap.add_argument("--warps", type=int, default=1)
     ap.add_argument("--steps-per-call", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)

@@ -5,10 +5,12 @@
 #   full (default): the kernel's compile and a 0.5 s run, a 64 x 2 s check
 #     against the XLA step, the kernel at 64 and 4096 x 20 s, the XLA step at the
 #     same sizes, a second kernel shape.
+#   scalar: one walker per program (--block 1, scalar code): the 0.5 s run,
+#     the check, then 64 and 1024 x 20 s against the XLA step.
 #   short: the 0.5 s run, the kernel at 64 and 4096 x 20 s (walker 0 is the
 #     shipped gait, whose summary checks the result), then the check.
 # A call of 2026-12-15 (H200, 190 s, no compile line then) returned nothing.
-# usage: bash benchmarks/gpu_kernel.sh OUTDIR [BUDGET seconds, default 520] [full|short]
+# usage: bash benchmarks/gpu_kernel.sh OUTDIR [BUDGET seconds, default 520] [full|short|scalar]
 set -u
 out=$1
 budget=${2:-520}
@@ -21,6 +23,13 @@ k() { local lim=$1; shift; [ "$lim" -gt "$(left)" ] && lim=$(left)
       echo "== $* (t=$(( $(date +%s) - t0 )) s, limit $lim s)" >&2
       timeout "$lim" python3 benchmarks/gpu_kernel.py "$@" 2>&1 \
       | grep '^{\|rror\|riton' | tee -a "$out/gpu_kernel.jsonl"; }
+if [ "$mode" = scalar ]; then
+  k 200 --batch 64 --duration 0.5 --steps-per-call 500 --repeats 2 --block 1
+  k 200 --batch 64 --duration 2 --check --repeats 1 --block 1
+  k 300 --batch 64 1024 --duration 20 --repeats 2 --block 1 --xla
+  echo "done t=$(( $(date +%s) - t0 )) s" >&2
+  exit 0
+fi
 k 200 --batch 64 --duration 0.5 --steps-per-call 500 --repeats 2
 if [ "$mode" = short ]; then
   k 400 --batch 64 4096 --duration 20 --repeats 2

@@ -16,7 +16,11 @@ warps per kernel) the step time is the sum of their latencies, not the work
 * :func:`make_rollout` wraps that in a Pallas kernel whose program advances a
   block of walkers by ``steps_per_call`` steps in a loop, with the state in
   registers and the delay lines in global memory (read and written at the
-  step's slot), so a whole rollout is a handful of kernel launches.
+  step's slot), so a whole rollout is a handful of kernel launches. By default
+  a program holds one walker and its values are scalars: Triton's layout
+  passes skip scalar code, and its coalescing pass, quadratic in the size of
+  the program that depends on each vector memory access, never finished for
+  the vector form (benchmarks/RESULTS.md).
 
 The state values that the step reads (qpos, qvel, muscles, contact, reflex
 and tracker memory, ...) are carried; derived arrays of ``mjx.Data`` that the
@@ -553,7 +557,7 @@ def scalar_step(plan: StepPlan, pvecs, phys, s, numpy: bool = True):
                        buf_short=bufs[2].reshape(s.buf_short.shape))
 
 
-def make_rollout(env, n_steps: int, block: int = 32, steps_per_call: int = 2000,
+def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
                  num_warps: int = 1, interpret: bool = False):
     """Batched rollout of the step kernel: (B, 48) parameters -> final states.
 
@@ -561,7 +565,11 @@ def make_rollout(env, n_steps: int, block: int = 32, steps_per_call: int = 2000,
       env: a :class:`reflex_mjx.sim.Env` (any pipeline; ``fused`` traces to the
         fewest operations).
       n_steps: number of steps (static).
-      block: walkers per kernel program (a power of two; 32 = one warp).
+      block: walkers per kernel program (a power of two). 1 (the default):
+        one walker per program in scalar code, which Triton compiles in about
+        a minute; with more, every value is a (block,) vector, and Triton's
+        coalescing pass, which walks the whole dependent program from each
+        memory access, does not finish in useful time for a step of this size.
       steps_per_call: steps per kernel launch (the rest of the rollout is a
         ``lax.scan`` over launches).
       num_warps: Triton warps per program (block / 32 gives one walker per thread).
@@ -652,22 +660,24 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
 
     def kernel(i0_ref, f_ref, i_ref, p_ref, bl_ref, bm_ref, bs_ref,
                f_out, i_out, bl_out, bm_out, bs_out):
-        sc = Scalarizer((block,))
+        # one walker per program: scalar values (Triton's layout passes skip them)
+        lane = 0 if block == 1 else slice(None)
+        sc = Scalarizer(() if block == 1 else (block,))
         i0 = i0_ref[0]
-        f_vals = [f_ref[k, :] for k in range(nf)]
-        i_vals = [i_ref[k, :] for k in range(ni)]
+        f_vals = [f_ref[k, lane] for k in range(nf)]
+        i_vals = [i_ref[k, lane] for k in range(ni)]
         outs = (bl_out, bm_out, bs_out)
 
         def read_delay(j, slot):
-            return [outs[j][slot, k, :] for k in range(dsz[j])]
+            return [outs[j][slot, k, lane] for k in range(dsz[j])]
 
         def write_delay(j, slot, vals):
             for k, v in enumerate(vals):
-                outs[j][slot, k, :] = v
+                outs[j][slot, k, lane] = v
 
         def body(t, carry):
             # the parameters are read in every step (from L1), not held in registers
-            p_vals = [p_ref[k, :] for k in range(npar)]
+            p_vals = [p_ref[k, lane] for k in range(npar)]
             fv, iv = _one_step(plan, sc, i0 + t, list(carry[:nf]), list(carry[nf:]), p_vals,
                                read_delay, write_delay)
             return tuple(fv + iv)
@@ -675,9 +685,9 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
         out = lax.fori_loop(0, n, body, tuple(f_vals + i_vals))
         fv, iv = out[:nf], out[nf:]
         for k in range(nf):
-            f_out[k, :] = fv[k]
+            f_out[k, lane] = fv[k]
         for k in range(ni):
-            i_out[k, :] = iv[k]
+            i_out[k, lane] = iv[k]
 
     col = lambda rows: pl.BlockSpec((rows, block), lambda j: (0, j))  # noqa: E731
     buf = lambda j: pl.BlockSpec((dlen[j], dsz[j], block), lambda b: (0, 0, b))  # noqa: E731
@@ -707,7 +717,7 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
     return call
 
 
-def make_population_eval(env, phys, n_steps: int, block: int = 32,
+def make_population_eval(env, phys, n_steps: int, block: int = 1,
                          steps_per_call: int = 2000, num_warps: int = 1,
                          interpret: bool = False, keys=None):
     """Function (P, 48) values -> dict of (P,) summaries (:func:`sim.summarize`)
