@@ -63,6 +63,8 @@ def main() -> int:
     ap.add_argument("--warps", type=int, default=1)
     ap.add_argument("--steps-per-call", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--params-per-step", dest="hoist", action="store_false",
+                    help="read the parameters in every step (default: once per launch)")
     ap.add_argument("--spread", type=float, default=0.02)
     ap.add_argument("--check", action="store_true", help="also run the XLA path and compare")
     ap.add_argument("--xla", action="store_true", help="also time the XLA path")
@@ -88,12 +90,13 @@ def main() -> int:
         pop = population(b, a.spread)
         row = dict(batch=b, duration_s=a.duration, dt=env.cfg.dt, block=a.block,
                    num_warps=a.warps, steps_per_call=a.steps_per_call,
+                   hoist_params=a.hoist,
                    device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))
         if a.xla_only:
             time_xla(pop, row)
             continue
         ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
-                                         a.warps)
+                                         a.warps, hoist_params=a.hoist)
         out, comp, run, times = timed(ev, pop, a.repeats, "kernel")
         res = dict(row, path="kernel", compile_s=comp, run_s=run, run_s_all=times,
                    us_per_step=run / n_steps * 1e6, steps_per_s=b * n_steps / run,
@@ -113,8 +116,7 @@ def main() -> int:
                 res.update(
                     n_fell_kernel=int(fell_k.sum()), n_fell_xla=int(fell_x.sum()),
                     fell_agree=float(np.mean(fell_k == fell_x)),
-                    max_diff={k: d(k) for k in ("cost", "cot", "t_walk", "final_com",
-                                                "energy_J")},
+                    max_diff={k: d(k) for k in sorted(set(out) & set(ref))},
                     first_walker={k: [float(np.asarray(out[k]).ravel()[0]),
                                       float(np.asarray(ref[k]).ravel()[0])]
                                   for k in ("cost", "cot", "t_walk", "steady")})

@@ -60,7 +60,7 @@ def mujoco_c_rollout(batch: int, n_steps: int, dt: float, nthread: int | None = 
 
 def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll: int = 1,
                n_devices: int | None = None, params=None, options: dict | None = None,
-               step_kernel: str = "off") -> dict:
+               step_kernel: str = "auto") -> dict:
     """Time one batched evaluation of the full model (summaries only)."""
     import jax
     import jax.numpy as jnp
@@ -105,7 +105,7 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
         "device": f"{devs[0].platform}:{devs[0].device_kind}",
         "n_devices": nd,
         "unroll": unroll,
-        "step_kernel": optimize.use_step_kernel(env, step_kernel),
+        "step_kernel": optimize.use_step_kernel(env, step_kernel, -(-batch // nd)),
         "options": dict(options or {}),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "finite": bool(np.all(np.isfinite(np.asarray(out["cost"])))),
@@ -125,7 +125,7 @@ def main(args) -> int:
     for b in args.batch:
         row = run_config(b, args.duration, args.dt, args.repeats, args.unroll,
                          options=getattr(args, "options", None),
-                         step_kernel=getattr(args, "step_kernel", "off"))
+                         step_kernel=getattr(args, "step_kernel", "auto"))
         row["date"] = time.strftime("%Y-%m-%d")
         if args.baseline:
             base = mujoco_c_rollout(b, row["n_steps"], args.dt)

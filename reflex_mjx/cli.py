@@ -326,7 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="DT", help="also simulate every individual at these time steps "
                    "[s]; the cost is the worst over all rollouts (e.g. 0.00025)")
     p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
-                   help="evaluate with the step kernel (auto: on GPUs; default off)")
+                   help="evaluate with the step kernel (default auto: on GPUs with the "
+                   "fused pipeline for at most 128 walkers per device)")
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')
@@ -350,8 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unroll", type=_pos_int("unroll"), default=None,
                    help="scan unroll factor (default: the optimizer's, 1)")
     p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
-                   default="off", help="evaluate with the step kernel (auto: on GPUs "
-                   "with the fused pipeline; default off)")
+                   default="auto", help="evaluate with the step kernel (default auto: "
+                   "on GPUs with the fused pipeline for at most 128 walkers per device)")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help="model option, e.g. pipeline=mjx (the reference pipeline)")
     p.set_defaults(fn=cmd_bench)

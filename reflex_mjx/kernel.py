@@ -558,7 +558,7 @@ def scalar_step(plan: StepPlan, pvecs, phys, s, numpy: bool = True):
 
 
 def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
-                 num_warps: int = 1, interpret: bool = False):
+                 num_warps: int = 1, interpret: bool = False, hoist_params: bool = True):
     """Batched rollout of the step kernel: (B, 48) parameters -> final states.
 
     Args:
@@ -575,6 +575,9 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
       num_warps: Triton warps per program (block / 32 gives one walker per thread).
       interpret: run Pallas' interpreter instead of a Triton kernel (any backend;
         slow to compile).
+      hoist_params: read the parameters once per launch into registers (the
+        default; 13-20 % faster on an H100, benchmarks/RESULTS.md) instead of
+        in every step (from L1).
 
     Returns:
       function (pvecs (B, 48), phys) -> batched SimState after ``n_steps``.
@@ -616,7 +619,7 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
                 for b in (s0.buf_long, s0.buf_mid, s0.buf_short)]
         chunk = min(steps_per_call, n_steps)
         n_calls, rest = divmod(n_steps, chunk)
-        call = _make_call(plan, chunk, Bp, block, num_warps, interpret)
+        call = _make_call(plan, chunk, Bp, block, num_warps, interpret, hoist_params)
 
         def body(c, k):
             f, i, bufs = c
@@ -625,7 +628,7 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
 
         (f, i, bufs), _ = lax.scan(body, (f, i, bufs), jnp.arange(n_calls, dtype=jnp.int32))
         if rest:
-            f, i, bufs = _make_call(plan, rest, Bp, block, num_warps, interpret)(
+            f, i, bufs = _make_call(plan, rest, Bp, block, num_warps, interpret, hoist_params)(
                 n_calls * chunk, f, i, P, bufs)
         f, i = f.T[:B], i.T[:B]
         bufs = [b.transpose(2, 0, 1)[:B] for b in bufs]
@@ -649,7 +652,8 @@ def _one_step(plan: StepPlan, sc: Scalarizer, step_i, f_c: list, i_c: list, p_va
     return [sc.as_value(v) for v in f_new], [sc.as_value(v) for v in i_new]
 
 
-def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, interpret: bool):
+def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, interpret: bool,
+               hoist_params: bool = True):
     nf, ni, npar = plan.s_size["f"], plan.s_size["i"], plan.p_size["f"]
     dsz = [int(np.prod(sh)) for sh in plan.delay_shapes]
     dlen = plan.delay_len
@@ -675,9 +679,10 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
             for k, v in enumerate(vals):
                 outs[j][slot, k, lane] = v
 
+        p_once = [p_ref[k, lane] for k in range(npar)] if hoist_params else None
+
         def body(t, carry):
-            # the parameters are read in every step (from L1), not held in registers
-            p_vals = [p_ref[k, lane] for k in range(npar)]
+            p_vals = p_once or [p_ref[k, lane] for k in range(npar)]
             fv, iv = _one_step(plan, sc, i0 + t, list(carry[:nf]), list(carry[nf:]), p_vals,
                                read_delay, write_delay)
             return tuple(fv + iv)
@@ -719,7 +724,7 @@ def _make_call(plan: StepPlan, n: int, Bp: int, block: int, num_warps: int, inte
 
 def make_population_eval(env, phys, n_steps: int, block: int = 1,
                          steps_per_call: int = 2000, num_warps: int = 1,
-                         interpret: bool = False, keys=None):
+                         interpret: bool = False, keys=None, hoist_params: bool = True):
     """Function (P, 48) values -> dict of (P,) summaries (:func:`sim.summarize`)
     computed with the step kernel on one device (what
     :func:`reflex_mjx.optimize.make_population_eval` runs on each device with
@@ -727,7 +732,7 @@ def make_population_eval(env, phys, n_steps: int, block: int = 1,
     from reflex_mjx import sim
 
     run = make_rollout(env, n_steps, block, steps_per_call, num_warps=num_warps,
-                       interpret=interpret)
+                       interpret=interpret, hoist_params=hoist_params)
 
     def evaluate(pop):
         s = run(pop, phys)

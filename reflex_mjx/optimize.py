@@ -84,7 +84,8 @@ class OptimizeConfig:
         (benchmarks/RESULTS.md, time step).
       unroll: ``lax.scan`` unroll factor of the rollout (None =
         :func:`default_unroll`).
-      step_kernel: "off" (default), "on", or "auto" (on GPUs with the fused pipeline):
+      step_kernel: "auto" (default: on GPUs with the fused pipeline, for at
+        most ``STEP_KERNEL_AUTO_MAX_BATCH`` walkers per device), "on" or "off":
         evaluate the population with the step kernel (:mod:`reflex_mjx.kernel`).
     """
 
@@ -108,7 +109,7 @@ class OptimizeConfig:
     robust_noise: float = 0.01
     unroll: int | None = None
     check_dts: tuple = ()
-    step_kernel: str = "off"
+    step_kernel: str = "auto"
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -200,14 +201,23 @@ def check_step_kernel_mode(mode: str) -> None:
         raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, got {mode!r}")
 
 
-def use_step_kernel(env: sim.Env, mode: str = "auto") -> bool:
+# "auto" uses the step kernel up to this many walkers per device. On an H100 it
+# beats the XLA step at 16-128 walkers: 122 us per step at 16-64 against 160,
+# and 148 us at 128. It is slower from 256 on: 283 us at 256, 4.5x slower at 1024
+# (benchmarks/RESULTS.md).
+STEP_KERNEL_AUTO_MAX_BATCH = 128
+
+
+def use_step_kernel(env: sim.Env, mode: str = "auto", batch: int | None = None) -> bool:
     """Whether a population is evaluated with the step kernel
     (:mod:`reflex_mjx.kernel`): "on", "off", or "auto" = on GPUs with the fused
-    pipeline (the kernel is a Triton kernel; elsewhere only Pallas' slow
-    interpreter runs it)."""
+    pipeline, for at most :data:`STEP_KERNEL_AUTO_MAX_BATCH` walkers per device
+    (``batch``; None = a small population). The kernel is a Triton kernel;
+    elsewhere only Pallas' slow interpreter runs it."""
     check_step_kernel_mode(mode)
     if mode == "auto":
-        return jax.default_backend() == "gpu" and env.cfg.pipeline == "fused"
+        small = batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
+        return jax.default_backend() == "gpu" and env.cfg.pipeline == "fused" and small
     if mode == "on" and env.cfg.pipeline != "fused":
         raise ValueError("step_kernel='on' needs pipeline='fused', got "
                          f"{env.cfg.pipeline!r}")
@@ -216,7 +226,7 @@ def use_step_kernel(env: sim.Env, mode: str = "auto") -> bool:
 
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
                          n_devices: int = 1, chunk: int | None = None, unroll: int = 1,
-                         offsets: np.ndarray | None = None, step_kernel: str = "off"):
+                         offsets: np.ndarray | None = None, step_kernel: str = "auto"):
     """Function (P, 48) values -> dict of (P,) summaries, sharded over devices.
 
     The population is padded to a multiple of ``n_devices`` (padding repeats the
@@ -247,16 +257,19 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         out = sim.evaluate(env, pv, phys, n_steps, unroll=unroll)
         return {k: out[k] for k in keys}
 
-    if use_step_kernel(env, step_kernel):
+    check_step_kernel_mode(step_kernel)
+    if step_kernel != "off":
         from reflex_mjx import kernel
 
-        eval_local = kernel.make_population_eval(env, phys, n_steps, keys=keys)
-    else:
-        def eval_local(pop):
-            b = pop.shape[0]
-            if chunk is not None and b > chunk:
-                return jax.lax.map(eval_one, pop, batch_size=chunk)
-            return jax.vmap(eval_one)(pop)
+        eval_kernel = kernel.make_population_eval(env, phys, n_steps, keys=keys)
+
+    def eval_local(pop):
+        b = pop.shape[0]
+        if use_step_kernel(env, step_kernel, b):
+            return eval_kernel(pop)
+        if chunk is not None and b > chunk:
+            return jax.lax.map(eval_one, pop, batch_size=chunk)
+        return jax.vmap(eval_one)(pop)
 
     if n_devices <= 1:
         return eval_local

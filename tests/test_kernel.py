@@ -133,9 +133,10 @@ def test_kernel_refuses_bad_input(fused):
 @pytest.mark.slow
 def test_kernel_lowers_to_one_triton_call(fused):
     """The whole population evaluation lowers for CUDA (on any machine) with the
-    step kernel as a Triton call inside the loop over launches."""
+    step kernel as a Triton call inside the loop over launches (the default
+    scalar form, one walker per program)."""
     env, phys = fused
-    ev = kernel.make_population_eval(env, phys, 400, block=32, steps_per_call=200)
+    ev = kernel.make_population_eval(env, phys, 400, steps_per_call=200)
     pop = jnp.asarray(np.tile(params_lib.default_table().nominal, (40, 1)), jnp.float32)
     txt = jax.jit(ev).trace(pop).lower(lowering_platforms=("cuda",)).as_text()
     assert txt.count("xla.gpu.triton") == 1
@@ -149,6 +150,9 @@ def test_step_kernel_modes(fused):
     assert not optimize.use_step_kernel(env, "off")
     assert optimize.use_step_kernel(env, "on")
     assert optimize.use_step_kernel(env, "auto") == (jax.default_backend() == "gpu")
+    # auto: large populations per device stay on the XLA step (faster there)
+    assert not optimize.use_step_kernel(env, "auto", optimize.STEP_KERNEL_AUTO_MAX_BATCH + 1)
+    assert optimize.use_step_kernel(env, "on", 4096)
     with pytest.raises(ValueError, match="step_kernel"):
         optimize.use_step_kernel(env, "yes")
     lean = sim.make_env(sim.SimConfig(pipeline="lean"))

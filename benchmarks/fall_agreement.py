@@ -1,0 +1,60 @@
+"""How far two correct paths of the same model drift apart on a perturbed population.
+
+The fused and the lean XLA pipelines compute the same step to float32 rounding
+(tests/test_sim.py). Over seconds of walking, the walkers that are close to
+falling amplify that rounding, so two correct paths disagree on some fall
+decisions and fall times. This prints, for the population of
+``benchmarks/gpu_kernel.py`` (the shipped gait perturbed in the unit box), how many
+fall decisions and walk times the two XLA pipelines disagree on: the yardstick for
+the step kernel's ``--check`` line on the GPU.
+
+usage: python benchmarks/fall_agreement.py [--batch 64] [--duration 2] [--spread 0.02]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+import jax
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from gpu_kernel import population  # noqa: E402
+
+from reflex_mjx import optimize, sim  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--duration", type=float, default=2.0)
+    ap.add_argument("--spread", type=float, default=0.02)
+    a = ap.parse_args()
+    phys = sim.default_phys()
+    pop = population(a.batch, a.spread)
+    outs = {}
+    for pipe in ("fused", "lean"):
+        env = sim.make_env(sim.SimConfig(pipeline=pipe))
+        n = sim.n_steps_for(a.duration, env.cfg.dt)
+        ev = jax.jit(optimize.make_population_eval(env, phys, n))
+        outs[pipe] = {k: np.asarray(v) for k, v in ev(pop).items()}
+    f, lean = outs["fused"], outs["lean"]
+    dt_walk = np.abs(f["t_walk"] - lean["t_walk"])
+    dev = jax.devices()[0]
+    print(json.dumps(dict(
+        batch=a.batch, duration_s=a.duration, spread=a.spread,
+        n_fell=[int(f["fell"].sum()), int(lean["fell"].sum())],
+        fell_agree=float(np.mean(f["fell"] == lean["fell"])),
+        max_t_walk_diff=float(dt_walk.max()), n_t_walk_diff_gt_1ms=int(np.sum(dt_walk > 1e-3)),
+        walker0_cost=[float(f["cost"][0]), float(lean["cost"][0])],
+        device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
