@@ -17,8 +17,25 @@ def _last_json(out: str) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
+def _two_devices(tmp_path, mode: str) -> dict:
+    r = subprocess.run([sys.executable, str(HELPERS / "devices_worker.py"), str(tmp_path),
+                        mode], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return _last_json(r.stdout)
+
+
 def test_two_host_devices_match_one_device(tmp_path):
-    """Same fitness on 1 and 2 host devices, and the same CMA-ES trajectory.
+    """Same fitness of every walker on 1 and 2 host devices (5 walkers on 2
+    devices: one pad, which never wins)."""
+    res = _two_devices(tmp_path, "eval")
+    c1, c2 = np.array(res["cost_1"]), np.array(res["cost_2"])
+    assert len(set(np.round(c1, 3))) > 1  # the population really differs
+    np.testing.assert_allclose(c2, c1, rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.slow
+def test_two_host_devices_same_cmaes_trajectory(tmp_path):
+    """The same CMA-ES trajectory on 1 and 2 host devices.
 
     Different per-device batch shapes vectorize differently (float rounding,
     mjx_guide section 13), which a chaotic gait can amplify into a different fall
@@ -26,14 +43,7 @@ def test_two_host_devices_match_one_device(tmp_path):
     horizon where falls are decided early. (With 3 generations of this setup a
     walker at the fall threshold already flips: 5 vs 4 walkers in generation 2.)
     """
-    r = subprocess.run([sys.executable, str(HELPERS / "devices_worker.py"), str(tmp_path)],
-                       capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0, r.stderr[-3000:]
-    res = _last_json(r.stdout)
-    c1, c2 = np.array(res["cost_1"]), np.array(res["cost_2"])
-    assert len(set(np.round(c1, 3))) > 1  # the population really differs
-    # same fitness, padding never wins (5 walkers on 2 devices -> one pad)
-    np.testing.assert_allclose(c2, c1, rtol=1e-5, atol=1e-4)
+    res = _two_devices(tmp_path, "optimize")
     np.testing.assert_allclose(res["best_2"], res["best_1"], rtol=1e-5)
     np.testing.assert_allclose(res["mean_2"], res["mean_1"], atol=1e-5)
     np.testing.assert_allclose(res["gen_mean_2"], res["gen_mean_1"], rtol=1e-5)

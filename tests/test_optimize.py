@@ -72,6 +72,7 @@ def test_pad_to():
     assert optimize.pad_to(4, 2) == 4
 
 
+@pytest.mark.slow
 def test_several_runs_in_one_call(tmp_path):
     """n_runs independent CMA-ES states advance in one jitted generation."""
     cfg = _cfg(n_runs=3, generations=2)
@@ -104,6 +105,7 @@ def test_robust_replicas_offsets_and_worst_reduction():
         _cfg(robust=0).validate()
 
 
+@pytest.mark.slow
 def test_robust_optimization_runs(tmp_path):
     opt = optimize.Optimizer(_cfg(robust=3, generations=2), params.default_table().nominal,
                              tmp_path / "r", log=lambda *_: None)

@@ -4,6 +4,7 @@ the rollout's shared step index equals the per-walker one."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from reflex_mjx import params, sim, vec
 
@@ -24,6 +25,7 @@ def test_dot_all_place_set_row():
                                   a.at[2].set(b[None].repeat(2, 0)))
 
 
+@pytest.mark.slow
 def test_rollout_index_equals_state_index():
     """rollout() hands step() its loop index (unbatched under vmap); stepping
     with the state's own counter gives the same walkers, delay lines included."""
