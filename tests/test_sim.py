@@ -9,6 +9,10 @@ import pytest
 from reflex_mjx import model, params, sim
 
 
+# XLA options for tests whose compiled code runs only briefly
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+
+
 @pytest.fixture(scope="module")
 def env():
     return sim.make_env()
@@ -35,7 +39,9 @@ def test_split_step_matches_mujoco_c(env, phys, nominal):
     d = s0.data
     s0 = s0.replace(data=d.replace(qpos=d.qpos.at[2].add(0.3),
                                    qvel=d.qvel.at[6:].set(0.3)))
+    # 40 steps need no optimized code: the cheapest backend compile
     step = jax.jit(lambda s: sim.step(env, nominal, phys, s)[0])
+    step = step.lower(s0).compile(FAST_COMPILE)
     m_c = model.load_mj_model(dt=env.cfg.dt)
     d_c = mujoco.MjData(m_c)
     d_c.qpos[:] = np.asarray(s0.data.qpos)
@@ -106,7 +112,8 @@ def test_vmap_equals_single_and_no_recompile(env, phys, nominal):
 
 
 def test_record_shapes(env, phys, nominal):
-    s, rec = jax.jit(lambda v: sim.rollout(env, v, phys, 105, record_every=10))(nominal)
+    fn = jax.jit(lambda v: sim.rollout(env, v, phys, 105, record_every=10))
+    s, rec = fn.lower(nominal).compile(FAST_COMPILE)(nominal)
     assert rec.qpos.shape == (10, 15)
     assert rec.grf.shape == (10, 2, 4)
     assert rec.stim.shape == (10, 2, 9)
