@@ -566,8 +566,8 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
         fewest operations).
       n_steps: number of steps (static).
       block: walkers per kernel program (a power of two). 1 (the default):
-        one walker per program in scalar code, which Triton compiles in about
-        a minute; with more, every value is a (block,) vector, and Triton's
+        one walker per program in scalar code, which compiles in under half a
+        minute on an H100; with more, every value is a (block,) vector, and Triton's
         coalescing pass, which walks the whole dependent program from each
         memory access, does not finish in useful time for a step of this size.
       steps_per_call: steps per kernel launch (the rest of the rollout is a
@@ -576,7 +576,7 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
       interpret: run Pallas' interpreter instead of a Triton kernel (any backend;
         slow to compile).
       hoist_params: read the parameters once per launch into registers (the
-        default; 13-20 % faster on an H100, benchmarks/RESULTS.md) instead of
+        default; 1.16x faster on an H100, benchmarks/RESULTS.md) instead of
         in every step (from L1).
 
     Returns:
