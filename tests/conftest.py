@@ -29,6 +29,13 @@ from reflex_mjx import contact, model, muscle, params  # noqa: E402
 
 
 @pytest.fixture(scope="session")
+def fast_compile():
+    """XLA compile options for tests whose compiled code runs only briefly
+    (tens to hundreds of steps): the cheapest backend compile."""
+    return {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+
+
+@pytest.fixture(scope="session")
 def key():
     return jax.random.PRNGKey(0)
 

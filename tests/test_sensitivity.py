@@ -296,7 +296,7 @@ def walker():
     return env, phys, pv, sensitivity.pack(env, pv, phys)
 
 
-def test_gradient_finite_100_steps(walker):
+def test_gradient_finite_100_steps(walker, fast_compile):
     """d(speed + CoT)/dx through 100 steps from the initial state is finite
     and non-zero for the controller and physical groups."""
     env, phys, _, x0 = walker
@@ -305,9 +305,7 @@ def test_gradient_finite_100_steps(walker):
         y, _ = sensitivity.horizon_outcomes(env, x, phys, None, 100)
         return y[0] + y[1]
 
-    # a 100-step test needs no optimized code: the cheapest backend compile
-    fast = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
-    g = np.asarray(jax.jit(jax.grad(loss)).lower(x0).compile(fast)(x0))
+    g = np.asarray(jax.jit(jax.grad(loss)).lower(x0).compile(fast_compile)(x0))
     assert np.all(np.isfinite(g))
     names, groups = sensitivity.param_layout(env)
     for grp in ("sagittal", "mass", "F_max", "l_opt", "l_slack", "contact"):

@@ -9,10 +9,6 @@ import pytest
 from reflex_mjx import model, params, sim
 
 
-# XLA options for tests whose compiled code runs only briefly
-FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
-
-
 @pytest.fixture(scope="module")
 def env():
     return sim.make_env()
@@ -28,7 +24,7 @@ def nominal():
     return jnp.asarray(params.default_table().nominal, jnp.float32)
 
 
-def test_split_step_matches_mujoco_c(env, phys, nominal):
+def test_split_step_matches_mujoco_c(env, phys, nominal, fast_compile):
     """Our split step and mujoco.mj_step agree when fed the same applied forces.
 
     The walker is lifted 0.3 m so no contact (and no implicit contact damping)
@@ -39,9 +35,8 @@ def test_split_step_matches_mujoco_c(env, phys, nominal):
     d = s0.data
     s0 = s0.replace(data=d.replace(qpos=d.qpos.at[2].add(0.3),
                                    qvel=d.qvel.at[6:].set(0.3)))
-    # 40 steps need no optimized code: the cheapest backend compile
     step = jax.jit(lambda s: sim.step(env, nominal, phys, s)[0])
-    step = step.lower(s0).compile(FAST_COMPILE)
+    step = step.lower(s0).compile(fast_compile)  # 40 steps
     m_c = model.load_mj_model(dt=env.cfg.dt)
     d_c = mujoco.MjData(m_c)
     d_c.qpos[:] = np.asarray(s0.data.qpos)
@@ -111,9 +106,9 @@ def test_vmap_equals_single_and_no_recompile(env, phys, nominal):
     assert single._cache_size() == 1
 
 
-def test_record_shapes(env, phys, nominal):
+def test_record_shapes(env, phys, nominal, fast_compile):
     fn = jax.jit(lambda v: sim.rollout(env, v, phys, 105, record_every=10))
-    s, rec = fn.lower(nominal).compile(FAST_COMPILE)(nominal)
+    s, rec = fn.lower(nominal).compile(fast_compile)(nominal)
     assert rec.qpos.shape == (10, 15)
     assert rec.grf.shape == (10, 2, 4)
     assert rec.stim.shape == (10, 2, 9)

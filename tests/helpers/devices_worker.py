@@ -13,7 +13,8 @@ import numpy as np  # noqa: E402
 from reflex_mjx import optimize, params, sim  # noqa: E402
 
 out_dir = sys.argv[1]
-mode = sys.argv[2] if len(sys.argv) > 2 else "both"  # eval | optimize | both
+mode = sys.argv[2]  # "eval": per-walker fitness; "optimize": CMA-ES trajectories
+assert mode in ("eval", "optimize"), mode
 assert len(jax.local_devices()) == 2
 env = sim.make_env()
 phys = sim.default_phys()
@@ -22,10 +23,10 @@ rng = np.random.default_rng(1)
 z = np.clip(params.to_unit(tab.nominal, tab) + 0.3 * rng.standard_normal((5, 48)), 0, 1)
 pop = jnp.asarray(params.from_unit(z, tab), jnp.float32)  # 5: padding on 2 devices
 res = {}
-for nd in (1, 2) if mode in ("eval", "both") else ():
+for nd in (1, 2) if mode == "eval" else ():
     ev = jax.jit(optimize.make_population_eval(env, phys, 600, nd))
     res[f"cost_{nd}"] = np.asarray(ev(pop)["cost"]).tolist()
-for nd in (1, 2) if mode in ("optimize", "both") else ():
+for nd in (1, 2) if mode == "optimize" else ():
     cfg = optimize.OptimizeConfig(popsize=5, generations=2, duration=0.15, sigma=0.5,
                                   restart="none", seed=5, n_devices=nd,
                                   sim_options=(("cost.fall_measure", "time"),))
