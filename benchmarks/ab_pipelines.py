@@ -1,12 +1,13 @@
-"""Rigid-body pipelines timed against each other in one process.
+"""Rigid-body pipelines and step kernels timed against each other in one process.
 
-Compiles the population evaluation of every pipeline first, then times them round
+Compiles the population evaluation of every variant first, then times them round
 robin (and, with --baseline, the MuJoCo C rollout of the same MJCF), so that the
-ratios come from the same minutes of a noisy machine. One JSON line per pipeline
-with the median and all rounds.
+ratios come from the same minutes of a noisy machine. One JSON line per variant
+with the median and all rounds. A variant is a pipeline, evaluated with the XLA
+step, or ``pipeline:kernel`` for the step kernel (on the CPU the compiled C one):
 
     python benchmarks/ab_pipelines.py --cpu-devices 2 --batch 64 --duration 2 \
-        --pipelines lean fused --rounds 7 --baseline
+        --pipelines lean fused fused:kernel --rounds 7 --baseline
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def main() -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from reflex_mjx import bench, optimize, sim
+    from reflex_mjx import bench, ckernel, optimize, sim
     from reflex_mjx import params as params_lib
 
     phys = sim.default_phys()
@@ -46,10 +47,15 @@ def main() -> int:
     nd = min(args.cpu_devices, len(jax.local_devices()))
     fns, compile_s = {}, {}
     for p in args.pipelines:
-        env = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=p))
+        pipe, _, kern = p.partition(":")
+        if kern not in ("", "kernel"):
+            raise SystemExit(f"variant {p!r}: expected PIPELINE or PIPELINE:kernel")
+        env = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
         t = time.perf_counter()
-        fns[p] = jax.jit(optimize.make_population_eval(env, phys, n_steps, nd)).lower(
-            pop).compile()
+        ev = optimize.make_population_eval(env, phys, n_steps, nd,
+                                           step_kernel="on" if kern else "off")
+        fns[p] = jax.jit(ev).lower(pop).compile()
+        ckernel.wait_builds()
         compile_s[p] = time.perf_counter() - t
         jax.block_until_ready(fns[p](pop))
     times = {p: [] for p in fns}

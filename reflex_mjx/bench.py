@@ -81,6 +81,9 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
     fn = jax.jit(ev)
     t0 = time.perf_counter()
     compiled = fn.lower(pop).compile()
+    from reflex_mjx import ckernel
+
+    ckernel.wait_builds()  # the C step kernel compiles beside XLA
     compile_s = time.perf_counter() - t0
     times = []
     for _ in range(repeats):
@@ -105,7 +108,9 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
         "device": f"{devs[0].platform}:{devs[0].device_kind}",
         "n_devices": nd,
         "unroll": unroll,
-        "step_kernel": optimize.use_step_kernel(env, step_kernel, -(-batch // nd)),
+        "step_kernel": (("triton" if jax.default_backend() == "gpu" else "c")
+                        if optimize.use_step_kernel(env, step_kernel, -(-batch // nd))
+                        else "off"),
         "options": dict(options or {}),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "finite": bool(np.all(np.isfinite(np.asarray(out["cost"])))),

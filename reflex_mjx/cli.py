@@ -326,8 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="DT", help="also simulate every individual at these time steps "
                    "[s]; the cost is the worst over all rollouts (e.g. 0.00025)")
     p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
-                   help="evaluate with the step kernel (default auto: on GPUs with the "
-                   "fused pipeline for at most 128 walkers per device)")
+                   help="evaluate with the step kernel (default auto: with the fused "
+                   "pipeline, on GPUs for at most 128 walkers per device, on CPUs where "
+                   "a C compiler is found)")
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')
@@ -352,7 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scan unroll factor (default: the optimizer's, 1)")
     p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
                    default="auto", help="evaluate with the step kernel (default auto: "
-                   "on GPUs with the fused pipeline for at most 128 walkers per device)")
+                   "with the fused pipeline, on GPUs for at most 128 walkers per device, "
+                   "on CPUs where a C compiler is found)")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help="model option, e.g. pipeline=mjx (the reference pipeline)")
     p.set_defaults(fn=cmd_bench)

@@ -482,6 +482,33 @@ class StepPlan:
         new = jax.tree.unflatten(self.s_tree, leaves)
         return new.replace(buf_long=s0.buf_long, buf_mid=s0.buf_mid, buf_short=s0.buf_short)
 
+    def columns(self, s, pvecs, phys, Bp: int):
+        """The batched state ``s`` and parameters ``pvecs`` laid out (value,
+        walker), padded to ``Bp`` walkers with copies of the last: float and int
+        state, parameters, and the three delay lines as (length, size, Bp)."""
+        B = pvecs.shape[0]
+        pad = Bp - B
+
+        def padb(x):
+            return x if not pad else jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
+
+        f, i = jax.vmap(self.pack_state)(s)
+        P = jax.vmap(lambda pv: self.pack_params(pv, phys))(pvecs)
+        bufs = [padb(b.reshape(B, b.shape[1], -1)).transpose(1, 2, 0)
+                for b in (s.buf_long, s.buf_mid, s.buf_short)]
+        return padb(f).T, padb(i).T, padb(P).T, bufs
+
+    def from_columns(self, s, f, i, bufs, n_steps: int):
+        """The batched state ``s`` after ``n_steps`` steps, from the columns that
+        the kernel returns (the inverse of :meth:`columns`)."""
+        B = s.i.shape[0]
+        f, i = f.T[:B], i.T[:B]
+        bufs = [b.transpose(2, 0, 1)[:B] for b in bufs]
+        new = jax.vmap(self.unpack_state)(s, f, i)
+        return new.replace(i=s.i + n_steps, buf_long=bufs[0].reshape(s.buf_long.shape),
+                           buf_mid=bufs[1].reshape(s.buf_mid.shape),
+                           buf_short=bufs[2].reshape(s.buf_short.shape))
+
     def pack_params(self, pvec, phys):
         return jnp.concatenate([x.reshape(-1).astype(jnp.float32)
                                 for x in jax.tree.leaves((pvec, phys))])
@@ -605,18 +632,7 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
         s0 = jax.vmap(sim.init_state, (None, 0, None))(env, pvecs, phys)
         plan = plan_for(pvecs, phys, s0)
         Bp = -(-B // block) * block
-        pad = Bp - B
-
-        def padb(x):
-            if not pad:
-                return x
-            return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
-
-        f, i = jax.vmap(plan.pack_state)(s0)
-        P = jax.vmap(lambda pv: plan.pack_params(pv, phys))(pvecs)
-        f, i, P = padb(f).T, padb(i).T, padb(P).T
-        bufs = [padb(b.reshape(B, b.shape[1], -1)).transpose(1, 2, 0)
-                for b in (s0.buf_long, s0.buf_mid, s0.buf_short)]
+        f, i, P, bufs = plan.columns(s0, pvecs, phys, Bp)
         chunk = min(steps_per_call, n_steps)
         n_calls, rest = divmod(n_steps, chunk)
         call = _make_call(plan, chunk, Bp, block, num_warps, interpret, hoist_params)
@@ -630,12 +646,7 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
         if rest:
             f, i, bufs = _make_call(plan, rest, Bp, block, num_warps, interpret, hoist_params)(
                 n_calls * chunk, f, i, P, bufs)
-        f, i = f.T[:B], i.T[:B]
-        bufs = [b.transpose(2, 0, 1)[:B] for b in bufs]
-        s = jax.vmap(plan.unpack_state)(s0, f, i)
-        return s.replace(i=s0.i + n_steps, buf_long=bufs[0].reshape(s0.buf_long.shape),
-                         buf_mid=bufs[1].reshape(s0.buf_mid.shape),
-                         buf_short=bufs[2].reshape(s0.buf_short.shape))
+        return plan.from_columns(s0, f, i, bufs, n_steps)
 
     return run
 
@@ -729,10 +740,15 @@ def make_population_eval(env, phys, n_steps: int, block: int = 1,
     computed with the step kernel on one device (what
     :func:`reflex_mjx.optimize.make_population_eval` runs on each device with
     ``step_kernel``). Not jitted."""
-    from reflex_mjx import sim
-
     run = make_rollout(env, n_steps, block, steps_per_call, num_warps=num_warps,
                        interpret=interpret, hoist_params=hoist_params)
+    return summarized(env, phys, n_steps, run, keys)
+
+
+def summarized(env, phys, n_steps: int, run, keys=None):
+    """Function (P, 48) values -> dict of (P,) summaries (:func:`sim.summarize`,
+    only ``keys`` if given) of the rollout ``run(pop, phys)``. Not jitted."""
+    from reflex_mjx import sim
 
     def evaluate(pop):
         s = run(pop, phys)

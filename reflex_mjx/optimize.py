@@ -84,9 +84,11 @@ class OptimizeConfig:
         (benchmarks/RESULTS.md, time step).
       unroll: ``lax.scan`` unroll factor of the rollout (None =
         :func:`default_unroll`).
-      step_kernel: "auto" (default: on GPUs with the fused pipeline, for at
-        most ``STEP_KERNEL_AUTO_MAX_BATCH`` walkers per device), "on" or "off":
-        evaluate the population with the step kernel (:mod:`reflex_mjx.kernel`).
+      step_kernel: "auto" (default: with the fused pipeline, on GPUs for at
+        most ``STEP_KERNEL_AUTO_MAX_BATCH`` walkers per device, on CPUs where a
+        C compiler is found), "on" or "off": evaluate the population with the
+        step kernel (:mod:`reflex_mjx.kernel` on GPUs, :mod:`reflex_mjx.ckernel`
+        on CPUs).
     """
 
     popsize: int = 32
@@ -201,27 +203,32 @@ def check_step_kernel_mode(mode: str) -> None:
         raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, got {mode!r}")
 
 
-# "auto" uses the step kernel up to this many walkers per device. On an H100 it
-# beats the XLA step at 16-128 walkers: 122 us per step at 16-64 against 160,
+# "auto" uses the GPU step kernel up to this many walkers per device. On an H100
+# it beats the XLA step at 16-128 walkers: 122 us per step at 16-64 against 160,
 # and 148 us at 128. It is slower from 256 on: 283 us at 256, 4.5x slower at 1024
-# (benchmarks/RESULTS.md).
+# (benchmarks/RESULTS.md). The CPU step kernel (compiled C) has no such limit.
 STEP_KERNEL_AUTO_MAX_BATCH = 128
 
 
 def use_step_kernel(env: sim.Env, mode: str = "auto", batch: int | None = None) -> bool:
-    """Whether a population is evaluated with the step kernel
-    (:mod:`reflex_mjx.kernel`): "on", "off", or "auto" = on GPUs with the fused
-    pipeline, for at most :data:`STEP_KERNEL_AUTO_MAX_BATCH` walkers per device
-    (``batch``; None = a small population). The kernel is a Triton kernel;
-    elsewhere only Pallas' slow interpreter runs it."""
+    """Whether a population is evaluated with a step kernel: "on", "off", or
+    "auto" = with the fused pipeline, on GPUs for at most
+    :data:`STEP_KERNEL_AUTO_MAX_BATCH` walkers per device (``batch``; None = a
+    small population; :mod:`reflex_mjx.kernel`), on CPUs where a C compiler is
+    found (:mod:`reflex_mjx.ckernel`)."""
     check_step_kernel_mode(mode)
-    if mode == "auto":
-        small = batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
-        return jax.default_backend() == "gpu" and env.cfg.pipeline == "fused" and small
     if mode == "on" and env.cfg.pipeline != "fused":
         raise ValueError("step_kernel='on' needs pipeline='fused', got "
                          f"{env.cfg.pipeline!r}")
-    return mode == "on"
+    if mode != "auto":
+        return mode == "on"
+    if env.cfg.pipeline != "fused":
+        return False
+    if jax.default_backend() == "gpu":
+        return batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
+    from reflex_mjx import ckernel
+
+    return jax.default_backend() == "cpu" and ckernel.available()
 
 
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
@@ -258,7 +265,15 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         return {k: out[k] for k in keys}
 
     check_step_kernel_mode(step_kernel)
-    if step_kernel != "off":
+    on_cpu = jax.default_backend() == "cpu"
+    if step_kernel != "off" and on_cpu:
+        if use_step_kernel(env, step_kernel):
+            from reflex_mjx import ckernel
+
+            # one call for the whole population: the C kernel's threads share
+            # the cores that host devices would split
+            return ckernel.make_population_eval(env, phys, n_steps, keys=keys)
+    elif step_kernel != "off":
         from reflex_mjx import kernel
 
         eval_kernel = kernel.make_population_eval(env, phys, n_steps, keys=keys)

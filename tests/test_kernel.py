@@ -11,12 +11,6 @@ from reflex_mjx import kernel, sim
 from reflex_mjx import params as params_lib
 
 
-@pytest.fixture(scope="module")
-def fused():
-    env = sim.make_env(sim.SimConfig(pipeline="fused", fused_stages=False))
-    return env, sim.default_phys()
-
-
 def _scalar_fn(fn, *args):
     """fn evaluated through the scalarizer with (3,)-vector scalars."""
     closed = jax.make_jaxpr(fn)(*[a[..., 0] for a in args])
@@ -74,44 +68,15 @@ def test_scalarizer_refuses_traced_indices():
         _scalar_fn(f, np.ones((4, 3), np.float32), np.zeros((3,), np.float32))
 
 
-def test_scalar_step_matches_xla_step(fused):
+def test_scalar_step_matches_xla_step(fused, perturbed, assert_next_state_close):
     """One step of 3 walkers through the scalar program equals sim.step to float32
     rounding: the kernel computes the same thing in another order (sums as
-    pairwise trees, constants folded). The walkers start 1-2 cm in the ground with
-    random velocities, so that both feet's contact springs, friction and
-    damping, the muscles and the reflexes are all at work."""
+    pairwise trees, constants folded)."""
     env, phys = fused
-    x = params_lib.load("assets/params/walk_1p3.toml")
-    pv = jnp.asarray(np.stack([x, x * 1.01, x * 0.99]), jnp.float32)
-    s = jax.jit(jax.vmap(lambda p: sim.init_state(env, p, phys)))(pv)
-    rng = np.random.default_rng(1)
-    d = s.data
-    qpos = d.qpos.at[:, 2].add(-jnp.asarray([0.01, 0.015, 0.02]))
-    qvel = d.qvel + jnp.asarray(0.3 * rng.standard_normal(d.qvel.shape), jnp.float32)
-    act = s.muscle.act + jnp.asarray(rng.uniform(0, 0.5, s.muscle.act.shape), jnp.float32)
-    s = s.replace(data=d.replace(qpos=qpos, qvel=qvel),
-                  muscle=s.muscle.replace(act=act), i=s.i + 7)
-    # reference: the XLA step of the lean pipeline (compiles in a few seconds;
-    # it agrees with the fused one to float32 rounding, tests/test_sim.py)
-    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
-    ref = jax.jit(jax.vmap(lambda p, st: sim.step(lean, p, phys, st)[0]))(pv, s)
+    pv, s, ref = perturbed
     plan = kernel.StepPlan(env, pv[0], phys, jax.tree.map(lambda a: a[0], s))
     got = kernel.scalar_step(plan, pv, phys, s)
-    names = {"qpos": 1e-6, "qvel": 3e-5, "time": 0}
-    for k, tol in names.items():
-        np.testing.assert_allclose(getattr(got.data, k), getattr(ref.data, k), rtol=0,
-                                   atol=tol * max(1.0, float(jnp.max(jnp.abs(
-                                       getattr(ref.data, k))))))
-    for a, b in zip(jax.tree.leaves((got.muscle, got.contact, got.reflex, got.steady)),
-                    jax.tree.leaves((ref.muscle, ref.contact, ref.reflex, ref.steady)),
-                    strict=True):
-        np.testing.assert_allclose(np.asarray(a, np.float64), np.asarray(b, np.float64),
-                                   rtol=1e-5, atol=1e-6)
-    for a, b in ((got.buf_long, ref.buf_long), (got.buf_mid, ref.buf_mid),
-                 (got.buf_short, ref.buf_short)):
-        np.testing.assert_allclose(a, b, rtol=2e-5, atol=1e-4)
-    assert np.array_equal(got.i, ref.i) and np.array_equal(got.alive, ref.alive)
-    np.testing.assert_allclose(got.energy, ref.energy, rtol=1e-6)
+    assert_next_state_close(got, ref)
     # the state the kernel carries: qpos, qvel, muscles, contact, controller,
     # tracker, bookkeeping; not the derived mjx.Data arrays
     assert plan.s_size["f"] < 250
@@ -149,9 +114,14 @@ def test_step_kernel_modes(fused):
     env, _ = fused
     assert not optimize.use_step_kernel(env, "off")
     assert optimize.use_step_kernel(env, "on")
-    assert optimize.use_step_kernel(env, "auto") == (jax.default_backend() == "gpu")
-    # auto: large populations per device stay on the XLA step (faster there)
-    assert not optimize.use_step_kernel(env, "auto", optimize.STEP_KERNEL_AUTO_MAX_BATCH + 1)
+    from reflex_mjx import ckernel
+
+    gpu = jax.default_backend() == "gpu"
+    # auto: the Triton kernel on GPUs, the C kernel on CPUs with a C compiler
+    assert optimize.use_step_kernel(env, "auto") == (gpu or ckernel.available())
+    # on GPUs large populations per device stay on the XLA step (faster there)
+    big = optimize.STEP_KERNEL_AUTO_MAX_BATCH + 1
+    assert optimize.use_step_kernel(env, "auto", big) == (not gpu and ckernel.available())
     assert optimize.use_step_kernel(env, "on", 4096)
     with pytest.raises(ValueError, match="step_kernel"):
         optimize.use_step_kernel(env, "yes")

@@ -1,0 +1,660 @@
+"""The walker's step as compiled C: the CPU step kernel.
+
+XLA:CPU compiles the vmapped step into some six hundred loops over strided
+(batch, value) arrays, scalar code with a quarter of the time in its runtime
+(benchmarks/RESULTS.md, "Where the CPU time goes"). This module takes the same
+scalar program that the GPU kernel runs (:class:`reflex_mjx.kernel.Scalarizer`
+on the jaxpr of :func:`reflex_mjx.sim.step_core`) and writes it out as one C
+function in which every quantity is a vector of ``W`` walkers (GCC/Clang vector
+extensions: 8 float32 lanes on AVX2). The system C compiler turns it into a
+shared library, cached on disk by the hash of its source, and the evaluation
+calls it once per rollout from inside the jitted function
+(:func:`jax.pure_callback`), its threads each advancing blocks of walkers.
+
+Everything stays float32 and IEEE (no fast-math: NaNs and infinities behave as
+in XLA, so a diverging walker is still caught). sin, cos, exp and log are
+vector polynomials accurate to a few float32 ulps (Cody-Waite range
+reduction, Cephes-style minimax coefficients); ``math="libm"`` calls the C
+library lane by lane instead, as a check. atan2 (two per step) always goes
+through the C library.
+
+The kernel is forward-only (no gradients) and, like the GPU kernel, carries
+only the state that the step reads: derived ``mjx.Data`` arrays keep their
+initial values in the returned state.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+import jax
+from reflex_mjx import kernel
+
+# vector width (float32 lanes); 8 fills an AVX2 register
+LANES = 8
+MATH_MODES = ("poly", "libm")
+DEFAULT_FLAGS = ("-O2", "-fira-region=one", "-fira-algorithm=priority", "-march=native",
+                 "-fno-math-errno", "-fno-trapping-math")
+
+
+class CompilerError(RuntimeError):
+    """No working C compiler, or the generated source failed to compile."""
+
+
+# ---------------------------------------------------------------------------
+# C emission of the scalar program
+# ---------------------------------------------------------------------------
+class CVal:
+    """A non-constant scalar of the program: the name of a C vector variable."""
+
+    __slots__ = ("name", "dtype")
+
+    def __init__(self, name: str, dtype):
+        self.name = name
+        self.dtype = np.dtype(dtype)
+
+
+_CMP = {"eq": "==", "ne": "!=", "lt": "<", "le": "<=", "gt": ">", "ge": ">="}
+_BIN = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
+_BOOL_OUT = set(_CMP) | {"is_finite"}
+_UNARY_F = {"sin": "vsin", "cos": "vcos", "exp": "vexp", "log": "vlog", "sqrt": "vsqrt",
+            "abs": "vabs", "tanh": "vtanh", "log1p": "vlog1p", "expm1": "vexpm1",
+            "floor": "vfloor", "ceil": "vceil", "round": "vround", "rsqrt": "vrsqrt",
+            "logistic": "vlogistic"}
+
+
+def _ctype(dtype) -> str:
+    dt = np.dtype(dtype)
+    if dt == np.float32:
+        return "vf"
+    if dt in (np.int32, np.bool_):
+        return "vi"
+    raise NotImplementedError(f"dtype {dt} in the C step kernel")
+
+
+def _lit(c) -> str:
+    """C literal of a numpy scalar (exact: hexadecimal floats)."""
+    dt = np.asarray(c).dtype
+    if dt == np.bool_:
+        return "-1" if bool(c) else "0"
+    if dt.kind in "iu":
+        return str(int(c))
+    v = float(np.float32(c))
+    if np.isnan(v):
+        return "__builtin_nanf(\"\")"
+    if np.isinf(v):
+        return "__builtin_inff()" if v > 0 else "(-__builtin_inff())"
+    return f"{v.hex()}f"
+
+
+class CEmitter(kernel.Scalarizer):
+    """A :class:`~reflex_mjx.kernel.Scalarizer` whose non-constant scalars are C
+    variables: every operation appends one statement to :attr:`lines`, every
+    constant that reaches an operation becomes a splat in :attr:`consts`."""
+
+    def __init__(self):
+        super().__init__(())
+        self.lines: list[str] = []
+        self.consts: dict = {}
+        self._k = 0
+
+    def _new(self, dtype, expr: str) -> CVal:
+        name = f"v{self._k}"
+        self._k += 1
+        self.lines.append(f"const {_ctype(dtype)} {name} = {expr};")
+        return CVal(name, dtype)
+
+    def splat(self, c) -> CVal:
+        dt = np.asarray(c).dtype
+        key = (dt.str, _lit(c))
+        if key not in self.consts:
+            self.consts[key] = CVal(f"k{len(self.consts)}", dt)
+        return self.consts[key]
+
+    def const_decls(self) -> list[str]:
+        out = []
+        for (_, lit), v in self.consts.items():
+            fn = "SPLATF" if v.dtype == np.float32 else "SPLATI"
+            out.append(f"const {_ctype(v.dtype)} {v.name} = {fn}({lit});")
+        return out
+
+    def load(self, dtype, addr: str) -> CVal:
+        fn = "ldf" if np.dtype(dtype) == np.float32 else "ldi"
+        return self._new(dtype, f"{fn}({addr})")
+
+    def elem(self, prim, params: dict, xs: list):
+        if all(kernel._is_const(x) for x in xs):
+            return kernel._fold(prim, params, xs)
+        simple = self._simplify(prim.name, xs)
+        if simple is not None:
+            return simple
+        self.n_ops += 1
+        vals = [self.as_value(x) for x in xs]
+        dtype, expr = self._expr(prim.name, params, vals)
+        return self._new(dtype, expr)
+
+    @staticmethod
+    def _expr(name: str, params: dict, xs: list[CVal]) -> tuple[np.dtype, str]:
+        a = xs[0].name
+        dt = xs[-1].dtype
+        isf = xs[0].dtype == np.float32
+        if name in _BIN:
+            return dt, f"{a} {_BIN[name]} {xs[1].name}"
+        if name in _CMP:
+            return np.dtype(np.bool_), f"({a} {_CMP[name]} {xs[1].name})"
+        if name == "neg":
+            return dt, f"-{a}"
+        if name in ("max", "min"):
+            fn = ("vmaxf" if name == "max" else "vminf") if isf else \
+                 ("vmaxi" if name == "max" else "vmini")
+            return dt, f"{fn}({a}, {xs[1].name})"
+        if name in ("and", "or", "xor"):
+            op = {"and": "&", "or": "|", "xor": "^"}[name]
+            return dt, f"{a} {op} {xs[1].name}"
+        if name == "not":
+            return dt, f"~{a}"
+        if name == "select_n":
+            pred, cases = xs[0], xs[1:]
+            fn = "self" if cases[0].dtype == np.float32 else "seli"
+            if pred.dtype == np.bool_:
+                return cases[0].dtype, f"{fn}({pred.name}, {cases[1].name}, {cases[0].name})"
+            expr = cases[0].name
+            for k, c in enumerate(cases[1:], start=1):
+                expr = f"{fn}(({pred.name} == {k}), {c.name}, {expr})"
+            return cases[0].dtype, expr
+        if name == "integer_pow":
+            y = int(params["y"])
+            if y == 0:
+                return dt, "SPLATF(1.0f)"
+            terms = " * ".join([a] * abs(y))
+            return dt, f"({terms})" if y > 0 else f"SPLATF(1.0f) / ({terms})"
+        if name == "square":
+            return dt, f"{a} * {a}"
+        if name == "is_finite":
+            return np.dtype(np.bool_), f"((((vi){a}) & 0x7f800000) != 0x7f800000)"
+        if name == "sign" and isf:
+            return dt, f"vsignf({a})"
+        if name == "atan2":
+            return dt, f"vatan2({a}, {xs[1].name})"
+        if name == "pow":
+            return dt, f"vpow({a}, {xs[1].name})"
+        if name in _UNARY_F and isf:
+            return dt, f"{_UNARY_F[name]}({a})"
+        if name == "convert_element_type":
+            new = np.dtype(params["new_dtype"])
+            old = xs[0].dtype
+            if new == old:
+                return new, a
+            if new == np.bool_:
+                return new, f"({a} != 0)"
+            if old == np.bool_:
+                src = f"({a} & 1)"
+            else:
+                src = a
+            if new == np.float32:
+                return new, f"__builtin_convertvector({src}, vf)"
+            if new == np.int32:
+                if old == np.float32:
+                    return new, f"vf2i({a})"
+                return new, src
+        if name == "rem" and not isf:
+            return dt, f"{a} % {xs[1].name}"
+        raise NotImplementedError(
+            f"primitive {name} ({', '.join(str(x.dtype) for x in xs)}) has no C form")
+
+
+_PRELUDE = r"""
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#include <pthread.h>
+
+#define W __LANES__
+typedef float vf __attribute__((vector_size(W * 4)));
+typedef int32_t vi __attribute__((vector_size(W * 4)));
+#define SPLATF(x) ((vf){} + (float)(x))
+#define SPLATI(x) ((vi){} + (int32_t)(x))
+#define LANEWISE(expr) { vf r_; for (int l = 0; l < W; l++) { float x = a[l]; (void)x; r_[l] = (expr); } return r_; }
+
+static inline vf ldf(const float *p) { vf v; memcpy(&v, p, sizeof v); return v; }
+static inline vi ldi(const int32_t *p) { vi v; memcpy(&v, p, sizeof v); return v; }
+static inline void stf(float *p, vf v) { memcpy(p, &v, sizeof v); }
+static inline void sti(int32_t *p, vi v) { memcpy(p, &v, sizeof v); }
+static inline vf self(vi m, vf t, vf f) { return (vf)((m & (vi)t) | (~m & (vi)f)); }
+static inline vi seli(vi m, vi t, vi f) { return (m & t) | (~m & f); }
+/* XLA's max and min propagate NaN */
+static inline vf vmaxf(vf a, vf b) { return self((a > b) | (a != a), a, b); }
+static inline vf vminf(vf a, vf b) { return self((a < b) | (a != a), a, b); }
+static inline vi vmaxi(vi a, vi b) { return seli(a > b, a, b); }
+static inline vi vmini(vi a, vi b) { return seli(a < b, a, b); }
+static inline vf vabs(vf a) { return (vf)((vi)a & 0x7fffffff); }
+static inline vf vsignf(vf a) {
+  return self(a > 0, SPLATF(1.0f), self(a < 0, SPLATF(-1.0f), a));
+}
+static inline vi vf2i(vf a) {  /* truncation; NaN -> 0, saturating, as XLA */
+  vf lo = SPLATF(-2147483648.0f), hi = SPLATF(2147483520.0f);
+  vf c = self(a != a, SPLATF(0.0f), vmaxf(vminf(a, hi), lo));
+  return __builtin_convertvector(c, vi);
+}
+static inline vf vsqrt(vf a) LANEWISE(__builtin_sqrtf(x))
+static inline vf vrsqrt(vf a) { return SPLATF(1.0f) / vsqrt(a); }
+static inline vf vfloor(vf a) LANEWISE(__builtin_floorf(x))
+static inline vf vceil(vf a) LANEWISE(__builtin_ceilf(x))
+static inline vf vround(vf a) LANEWISE(__builtin_roundf(x))
+static inline vf vatan2(vf a, vf b) { vf r; for (int l = 0; l < W; l++) r[l] = atan2f(a[l], b[l]); return r; }
+static inline vf vpow(vf a, vf b) { vf r; for (int l = 0; l < W; l++) r[l] = powf(a[l], b[l]); return r; }
+static inline vf vlog1p(vf a) LANEWISE(log1pf(x))
+static inline vf vexpm1(vf a) LANEWISE(expm1f(x))
+
+#if __MATH_LIBM__
+static inline vf vsin(vf a) LANEWISE(sinf(x))
+static inline vf vcos(vf a) LANEWISE(cosf(x))
+static inline vf vexp(vf a) LANEWISE(expf(x))
+static inline vf vlog(vf a) LANEWISE(logf(x))
+#else
+/* sin and cos: x = n pi/2 + r, |r| <= pi/4, in three parts (Cody-Waite);
+   minimax polynomials on [-pi/4, pi/4]; accurate for |x| < 2^15 or so, and
+   NaN for NaN or infinite x */
+static inline vf sincos_q(vf x, int cos_) {
+  const vf magic = SPLATF(0x1.8p23f);
+  vf t = x * SPLATF(0x1.45f306p-1f) + magic;   /* round(x * 2/pi) in the low bits */
+  vi n = (vi)t;
+  vf fn = t - magic;
+  vf r = x - fn * SPLATF(1.5703125f);
+  r = r - fn * SPLATF(4.837512969970703125e-4f);
+  r = r - fn * SPLATF(7.54978995489188216e-8f);
+  vf z = r * r;
+  vf s = ((SPLATF(-1.9515295891e-4f) * z + SPLATF(8.3321608736e-3f)) * z
+          + SPLATF(-1.6666654611e-1f)) * z * r + r;
+  vf c = ((SPLATF(2.443315711809948e-5f) * z + SPLATF(-1.388731625493765e-3f)) * z
+          + SPLATF(4.166664568298827e-2f)) * z * z - SPLATF(0.5f) * z + SPLATF(1.0f);
+  vi q = n + cos_;
+  vf v = self((q & 1) != 0, c, s);
+  return (vf)((vi)v ^ ((q & 2) << 30));
+}
+static inline vf vsin(vf x) { return sincos_q(x, 0); }
+static inline vf vcos(vf x) { return sincos_q(x, 1); }
+/* exp: x = n ln2 + r; degree-6 polynomial; the scale 2^n in two factors so
+   that results down to the subnormals and up to the overflow are right */
+static inline vf vexp(vf x) {
+  vf xc = self(x > SPLATF(88.8f), SPLATF(88.8f), x);
+  xc = self(xc < SPLATF(-104.0f), SPLATF(-104.0f), xc);
+  const vf magic = SPLATF(0x1.8p23f);
+  vf t = xc * SPLATF(0x1.715476p+0f) + magic;
+  vi n = ((vi)t << 10) >> 10;   /* the rounded value, sign-extended from 22 bits */
+  vf fn = t - magic;
+  vf r = xc - fn * SPLATF(0.693359375f);
+  r = r - fn * SPLATF(-2.12194440e-4f);
+  vf z = r * r;
+  vf p = ((((SPLATF(1.9875691500e-4f) * r + SPLATF(1.3981999507e-3f)) * r
+            + SPLATF(8.3334519073e-3f)) * r + SPLATF(4.1665795894e-2f)) * r
+          + SPLATF(1.6666665459e-1f)) * r + SPLATF(5.0000001201e-1f);
+  p = p * z + r + SPLATF(1.0f);
+  vi n1 = n >> 1, n2 = n - n1;
+  return p * (vf)((n1 + 127) << 23) * (vf)((n2 + 127) << 23);
+}
+/* log: x = m 2^e, sqrt(1/2) <= m < sqrt(2); Cephes' degree-9 polynomial */
+static inline vf vlog(vf x) {
+  vi sub = x < SPLATF(0x1p-126f);
+  vf xs = self(sub, x * SPLATF(0x1p23f), x);
+  vi ix = (vi)xs;
+  vi e = ((ix >> 23) & 0xff) - 126 - (sub & 23);
+  vf m = (vf)((ix & 0x007fffff) | 0x3f000000);   /* [0.5, 1) */
+  vi small = m < SPLATF(0.707106781186547524f);
+  e = e + small;            /* small is -1 where true */
+  m = m + self(small, m, SPLATF(0.0f)) - SPLATF(1.0f);
+  vf z = m * m;
+  vf y = ((((((((SPLATF(7.0376836292e-2f) * m + SPLATF(-1.1514610310e-1f)) * m
+               + SPLATF(1.1676998740e-1f)) * m + SPLATF(-1.2420140846e-1f)) * m
+             + SPLATF(1.4249322787e-1f)) * m + SPLATF(-1.6668057665e-1f)) * m
+           + SPLATF(2.0000714765e-1f)) * m + SPLATF(-2.4999993993e-1f)) * m
+         + SPLATF(3.3333331174e-1f)) * m * z;
+  vf fe = __builtin_convertvector(e, vf);
+  y = y + fe * SPLATF(-2.12194440e-4f) - SPLATF(0.5f) * z;
+  vf r = m + y + fe * SPLATF(0.693359375f);
+  r = self(x == SPLATF(0.0f), SPLATF(-__builtin_inff()), r);
+  r = self(x == SPLATF(__builtin_inff()), x, r);
+  return self((x < SPLATF(0.0f)) | (x != x), SPLATF(__builtin_nanf("")), r);
+}
+#endif
+static inline vf vtanh(vf a) {
+  vf e = vexp(SPLATF(-2.0f) * vabs(a));
+  vf t = (SPLATF(1.0f) - e) / (SPLATF(1.0f) + e);
+  return self(a < 0, -t, t);
+}
+static inline vf vlogistic(vf a) { return SPLATF(1.0f) / (SPLATF(1.0f) + vexp(-a)); }
+"""
+
+
+def prelude(math: str = "poly", lanes: int = LANES) -> str:
+    """The C definitions that generated code uses: the vector types ``vf``
+    (float32) and ``vi`` (int32, also booleans as 0 / -1 masks), loads, stores,
+    selects and the vector math."""
+    if math not in MATH_MODES:
+        raise ValueError(f"math must be one of {MATH_MODES}, got {math!r}")
+    return (_PRELUDE.replace("__LANES__", str(lanes))
+            .replace("__MATH_LIBM__", "1" if math == "libm" else "0"))
+
+
+def emit_source(plan: kernel.StepPlan, math: str = "poly", lanes: int = LANES) -> tuple[str, int]:
+    """C source of ``walker_steps`` for a :class:`reflex_mjx.kernel.StepPlan`,
+    and the number of vector operations per step.
+
+    The generated function advances walkers ``[b_lo, b_hi)`` (multiples of the
+    vector width) of arrays laid out (value, walker) by ``n`` steps from step
+    index ``i0``: state ``f`` (nf, Bp) float32 and ``iv`` (ni, Bp) int32 in
+    place, parameters ``P`` (npar, Bp), delay lines ``bl``, ``bm``, ``bs``
+    (length, size, Bp) in place. ``walker_steps_mt`` splits the blocks over
+    threads.
+    """
+    nf, ni, npar = plan.s_size["f"], plan.s_size["i"], plan.p_size["f"]
+    dsz = [int(np.prod(sh)) for sh in plan.delay_shapes]
+    dlen = plan.delay_len
+    em = CEmitter()
+    f_in = [CVal(f"s{k}", np.float32) for k in range(nf)]
+    i_in = [CVal(f"si{k}", np.int32) for k in range(ni)]
+    p_in = [CVal(f"p{k}", np.float32) for k in range(npar)]
+    delayed = []
+    for j, name in enumerate(("bl", "bm", "bs")):
+        delayed.append([em.load(np.float32, f"{name} + ((size_t)sl{j} * {dsz[j]} + {k}) * Bp + b")
+                        for k in range(dsz[j])])
+    f_new, i_new, writes = plan.step_objects(em, f_in, i_in, delayed, p_in)
+    f_new = [em.as_value(v) for v in f_new]
+    i_new = [em.as_value(v) for v in i_new]
+    writes = [[em.as_value(v) for v in w] for w in writes]
+    n_ops = em.n_ops
+
+    out = [prelude(math, lanes)]
+    out.append(f"#define NF {nf}\n#define NI {ni}\n#define NP {npar}\n")
+    out.append("static void block_steps(int32_t n, int32_t i0, int64_t Bp, int64_t b,\n"
+               "    float *restrict f, int32_t *restrict iv, const float *restrict P,\n"
+               "    float *restrict bl, float *restrict bm, float *restrict bs) {")
+    out += ["  " + c for c in em.const_decls()]
+    out += [f"  vf s{k} = ldf(f + (size_t){k} * Bp + b);" for k in range(nf)]
+    out += [f"  vi si{k} = ldi(iv + (size_t){k} * Bp + b);" for k in range(ni)]
+    out += [f"  const vf p{k} = ldf(P + (size_t){k} * Bp + b);" for k in range(npar)]
+    out.append("  for (int32_t t = 0; t < n; t++) {")
+    out.append("    const int32_t step = i0 + t;")
+    out += [f"    const int32_t sl{j} = step % {dlen[j]};" for j in range(3)]
+    out += ["    " + ln for ln in em.lines]
+    for j, name in enumerate(("bl", "bm", "bs")):
+        out += [f"    stf({name} + ((size_t)sl{j} * {dsz[j]} + {k}) * Bp + b, {v.name});"
+                for k, v in enumerate(writes[j])]
+    out += [f"    s{k} = {v.name};" for k, v in enumerate(f_new)]
+    out += [f"    si{k} = {v.name};" for k, v in enumerate(i_new)]
+    out.append("  }")
+    out += [f"  stf(f + (size_t){k} * Bp + b, s{k});" for k in range(nf)]
+    out += [f"  sti(iv + (size_t){k} * Bp + b, si{k});" for k in range(ni)]
+    out.append("}")
+    out.append(_DRIVER)
+    return "\n".join(out) + "\n", n_ops
+
+
+_DRIVER = r"""
+typedef struct {
+  int32_t n, i0; int64_t Bp, lo, hi;
+  float *f; int32_t *iv; const float *P; float *bl, *bm, *bs;
+} job_t;
+
+static void *run_job(void *arg) {
+  job_t *j = (job_t *)arg;
+  for (int64_t b = j->lo; b < j->hi; b += W)
+    block_steps(j->n, j->i0, j->Bp, b, j->f, j->iv, j->P, j->bl, j->bm, j->bs);
+  return 0;
+}
+
+int walker_lanes(void) { return W; }
+
+/* Advance all Bp walkers (Bp a multiple of W) by n steps on up to `threads`
+   threads, each taking a contiguous range of blocks. Returns 0. */
+int walker_steps_mt(int32_t n, int32_t i0, int64_t Bp, int32_t threads,
+                    float *f, int32_t *iv, const float *P,
+                    float *bl, float *bm, float *bs) {
+  int64_t nb = Bp / W;
+  if (threads < 1) threads = 1;
+  if (threads > nb) threads = (int32_t)nb;
+  if (threads > 64) threads = 64;
+  pthread_t th[64];
+  job_t jobs[64];
+  for (int k = 0; k < threads; k++) {
+    int64_t lo = nb * k / threads * W, hi = nb * (k + 1) / threads * W;
+    jobs[k] = (job_t){n, i0, Bp, lo, hi, f, iv, P, bl, bm, bs};
+  }
+  for (int k = 1; k < threads; k++)
+    if (pthread_create(&th[k], 0, run_job, &jobs[k])) { run_job(&jobs[k]); th[k] = 0; }
+  run_job(&jobs[0]);
+  for (int k = 1; k < threads; k++)
+    if (th[k]) pthread_join(th[k], 0);
+  return 0;
+}
+"""
+
+
+# ---------------------------------------------------------------------------
+# building and loading
+# ---------------------------------------------------------------------------
+def find_compiler() -> str | None:
+    """The C compiler to use: $CC if set (None if it names no program), else
+    cc, gcc or clang on the PATH."""
+    if os.environ.get("CC"):
+        return shutil.which(os.environ["CC"])
+    for c in ("cc", "gcc", "clang"):
+        path = shutil.which(c)
+        if path:
+            return path
+    return None
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("REFLEX_MJX_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "reflex_mjx")
+    return Path(base) / "ckernel"
+
+
+_LIBS: dict = {}
+_LOCK = threading.Lock()
+_POOL = concurrent.futures.ThreadPoolExecutor(max_workers=2, thread_name_prefix="ckernel-cc")
+
+
+def _compile(source: str, flags: tuple[str, ...], cc: str, so: Path) -> float:
+    t = time.perf_counter()
+    d = so.parent
+    d.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=d) as tmp:
+        src = Path(tmp) / "walker.c"
+        src.write_text(source)
+        out = Path(tmp) / "walker.so"
+        cmd = [cc, *flags, "-std=gnu11", "-fPIC", "-shared", "-pthread", str(src), "-o",
+               str(out), "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise CompilerError(f"{' '.join(cmd)} failed:\n{res.stderr[-4000:]}")
+        os.replace(out, so)  # atomic: a parallel build never sees half a file
+    return time.perf_counter() - t
+
+
+def _load(so: Path) -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(so))
+    f32p = ctypes.POINTER(ctypes.c_float)
+    i32p = ctypes.POINTER(ctypes.c_int32)
+    lib.walker_steps_mt.argtypes = [ctypes.c_int32, ctypes.c_int32, ctypes.c_int64,
+                                    ctypes.c_int32, f32p, i32p, f32p, f32p, f32p, f32p]
+    lib.walker_steps_mt.restype = ctypes.c_int
+    lib.walker_lanes.restype = ctypes.c_int
+    return lib
+
+
+def build_async(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | None = None,
+                cache: bool = True) -> concurrent.futures.Future:
+    """Compile ``source`` to a shared library in the background (or take it from
+    the on-disk cache) and load it. The future's result is ``(library, info)``,
+    info holding ``compile_s`` (0 when cached), ``cached`` and ``path``; it
+    raises :class:`CompilerError` if the compiler fails."""
+    cc = cc or find_compiler()
+    if cc is None:
+        raise CompilerError("the C step kernel needs a C compiler ($CC, or gcc or clang "
+                            f"on the PATH; $CC={os.environ.get('CC', '')!r}); "
+                            "step_kernel='off' uses the XLA step")
+    key = hashlib.sha256("\0".join([source, cc, *flags]).encode()).hexdigest()[:24]
+    so = cache_dir() / f"walker_{key}.so"
+
+    def job():
+        cached = cache and so.exists()
+        compile_s = 0.0 if cached else _compile(source, flags, cc, so)
+        return _load(so), {"compile_s": compile_s, "cached": cached, "path": str(so)}
+
+    with _LOCK:
+        if key not in _LIBS or (_LIBS[key].done() and _LIBS[key].exception() is not None):
+            _LIBS[key] = _POOL.submit(job)
+        return _LIBS[key]
+
+
+def build(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | None = None,
+          cache: bool = True) -> tuple[ctypes.CDLL, dict]:
+    """:func:`build_async`, waited for."""
+    return build_async(source, flags, cc, cache).result()
+
+
+def wait_builds() -> float:
+    """Wait for the compilations in flight; returns the seconds waited (what a
+    benchmark adds to its compile time)."""
+    t = time.perf_counter()
+    with _LOCK:
+        futs = list(_LIBS.values())
+    concurrent.futures.wait(futs)
+    return time.perf_counter() - t
+
+
+def available() -> bool:
+    """Whether this machine can build the C step kernel (a C compiler exists)."""
+    return find_compiler() is not None
+
+
+# ---------------------------------------------------------------------------
+# the rollout
+# ---------------------------------------------------------------------------
+def default_threads() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def make_advance(env, n_steps: int, threads: int | None = None, math: str = "poly",
+                 flags: tuple[str, ...] = DEFAULT_FLAGS, cache: bool = True,
+                 info: dict | None = None):
+    """Function (pvecs (B, 48), phys, s) -> the batched state ``s`` advanced by
+    ``n_steps`` steps through the C step kernel (all walkers at the same step
+    index ``s.i``). Only the state that the step reads is advanced: derived
+    ``mjx.Data`` arrays (xpos, cdof, ...) keep their values.
+
+    Args:
+      env: a :class:`reflex_mjx.sim.Env` with ``pipeline="fused"``.
+      n_steps: number of steps (static).
+      threads: threads of the C kernel (default: the CPUs this process may use).
+      math: "poly" (vector polynomials, the default) or "libm" (the C library
+        lane by lane, a check; about twice as slow).
+      flags: C compiler flags.
+      cache: reuse a shared library compiled earlier from the same source.
+      info: if given, filled with ``n_ops`` and ``lower_s`` when the function is
+        traced, and with ``compile_s`` and ``cached`` once the library is built.
+
+    The C source is generated when the function is traced and compiled in the
+    background while XLA compiles the rest; the first call waits for it
+    (:func:`wait_builds`). Not jitted; the C call is a :func:`jax.pure_callback`.
+    """
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be positive, got {n_steps}")
+    if math not in MATH_MODES:
+        raise ValueError(f"math must be one of {MATH_MODES}, got {math!r}")
+    n_threads = threads or default_threads()
+    if n_threads < 1:
+        raise ValueError(f"threads must be positive, got {threads}")
+    if env.cfg.pipeline != "fused":
+        raise ValueError("the step kernel needs pipeline='fused' (MJX's stages loop "
+                         f"over the tree), got {env.cfg.pipeline!r}")
+    built: dict = {}
+
+    def lib_for(pv, phys, s):
+        if "future" not in built:
+            t = time.perf_counter()
+            pv1 = jax.tree.map(lambda x: x[0], pv)
+            s1 = jax.tree.map(lambda x: x[0], s)
+            plan = kernel.StepPlan(env, pv1, phys, s1)
+            src, n_ops = emit_source(plan, math)
+            if info is not None:
+                info.update(n_ops=n_ops, lower_s=time.perf_counter() - t)
+            built.update(plan=plan, future=build_async(src, flags, cache=cache))
+        return built["plan"], built["future"]
+
+    def library():
+        lib, binfo = built["future"].result()
+        if info is not None and "compile_s" not in info:
+            info.update(binfo)
+        return lib
+
+    def advance(pvecs, phys, s):
+        B = pvecs.shape[0]
+        plan, _ = lib_for(pvecs, phys, s)
+        Bp = -(-B // LANES) * LANES
+        f, i, P, bufs = plan.columns(s, pvecs, phys, Bp)
+        shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (f, i, *bufs))
+
+        def host(i0, f, i, P, bl, bm, bs):
+            lib = library()
+            f = np.array(f, np.float32, order="C")
+            i = np.array(i, np.int32, order="C")
+            P = np.ascontiguousarray(P, np.float32)
+            bl, bm, bs = (np.array(b, np.float32, order="C") for b in (bl, bm, bs))
+            fp = ctypes.POINTER(ctypes.c_float)
+            lib.walker_steps_mt(
+                n_steps, int(i0), Bp, n_threads, f.ctypes.data_as(fp),
+                i.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)), P.ctypes.data_as(fp),
+                bl.ctypes.data_as(fp), bm.ctypes.data_as(fp), bs.ctypes.data_as(fp))
+            return f, i, bl, bm, bs
+
+        f, i, *bufs = jax.pure_callback(host, shapes, s.i[0], f, i, P, *bufs,
+                                        vmap_method="sequential")
+        return plan.from_columns(s, f, i, bufs, n_steps)
+
+    return advance
+
+
+def make_rollout(env, n_steps: int, **kw):
+    """Batched rollout through the C step kernel: function (pvecs (B, 48), phys)
+    -> batched SimState after ``n_steps`` from :func:`reflex_mjx.sim.init_state`
+    (keywords as :func:`make_advance`). Not jitted."""
+    from reflex_mjx import sim
+
+    advance = make_advance(env, n_steps, **kw)
+
+    def run(pvecs, phys):
+        s0 = jax.vmap(sim.init_state, (None, 0, None))(env, pvecs, phys)
+        return advance(pvecs, phys, s0)
+
+    return run
+
+
+def make_population_eval(env, phys, n_steps: int, threads: int | None = None,
+                         math: str = "poly", keys=None, info: dict | None = None,
+                         flags: tuple[str, ...] = DEFAULT_FLAGS):
+    """Function (P, 48) values -> dict of (P,) summaries (:func:`sim.summarize`)
+    computed with the C step kernel. Not jitted."""
+    run = make_rollout(env, n_steps, threads=threads, math=math, flags=flags, info=info)
+    return kernel.summarized(env, phys, n_steps, run, keys)
+
+
+__all__ = ["CEmitter", "CompilerError", "LANES", "available", "build", "build_async",
+           "emit_source", "make_advance", "make_population_eval", "make_rollout",
+           "wait_builds"]

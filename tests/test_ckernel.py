@@ -1,0 +1,160 @@
+"""The CPU step kernel (reflex_mjx.ckernel): the scalar program written out as C
+with 8-walker vectors, against the XLA step and the XLA rollout."""
+
+import ctypes
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reflex_mjx import ckernel, optimize, sim
+from reflex_mjx import params as params_lib
+
+pytestmark = pytest.mark.skipif(not ckernel.available(), reason="no C compiler")
+
+
+def test_c_step_matches_xla_step(fused, perturbed, assert_next_state_close):
+    """One step of 3 walkers (padded to a vector of 8) through the compiled C
+    program equals the XLA step to float32 rounding: the same tolerances as the
+    scalar program's check in tests/test_kernel.py, with sin, cos, exp and log
+    from the kernel's vector polynomials."""
+    env, phys = fused
+    pv, s, ref = perturbed
+    info = {}
+    adv = ckernel.make_advance(env, 1, info=info)
+    got = jax.jit(lambda p, st: adv(p, phys, st))(pv, s)
+    assert_next_state_close(got, ref)
+    assert info["n_ops"] > 10_000 and "compile_s" in info
+
+
+def test_c_steps_in_one_call_equal_single_steps(fused, perturbed):
+    """Three steps in one call equal three calls of one step bit for bit: the
+    delay lines' slots follow the step index across calls."""
+    env, phys = fused
+    pv, s, _ = perturbed
+    one = jax.jit(lambda p, st: ckernel.make_advance(env, 1)(p, phys, st))
+    three = jax.jit(lambda p, st: ckernel.make_advance(env, 3)(p, phys, st))
+    a = one(pv, one(pv, one(pv, s)))
+    b = three(pv, s)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_c_rollout_agrees_with_xla(fused):
+    """0.5 s (1000 steps) of the shipped gait and two perturbed gaits: the C
+    kernel's summaries against the XLA evaluation. The two compute the same
+    model in another order (and with other sin/cos/exp/log), so their states
+    drift apart at float32 rounding, amplified at each foot strike: energy
+    within 0.5 %, the distance within 2 mm, the same falls and strikes
+    (benchmarks/RESULTS.md reports 2 s and 20 s)."""
+    env, phys = fused
+    x = params_lib.load("assets/params/walk_1p3.toml")
+    pop = jnp.asarray(np.stack([x, x * 1.005, x * 0.995]), jnp.float32)
+    n = 1000
+    got = jax.jit(ckernel.make_population_eval(env, phys, n))(pop)
+    # the reference: the XLA step of the lean pipeline (equal to the fused one to
+    # float32 rounding, tests/test_sim.py; compiles in half the time)
+    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
+    ref = jax.jit(jax.vmap(lambda p: sim.evaluate(lean, p, phys, n)))(pop)
+    np.testing.assert_allclose(got["energy_J"], ref["energy_J"], rtol=5e-3)
+    np.testing.assert_allclose(got["distance_m"], ref["distance_m"], atol=2e-3)
+    np.testing.assert_allclose(got["final_com"], ref["final_com"], atol=2e-3)
+    np.testing.assert_array_equal(got["fell"], ref["fell"])
+    np.testing.assert_array_equal(got["n_strikes"], ref["n_strikes"])
+    assert not np.any(got["fell"])
+
+
+def test_c_kernel_is_the_cpu_default(fused):
+    env, _ = fused
+    assert optimize.use_step_kernel(env, "auto") == (jax.default_backend() != "gpu")
+    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
+    assert not optimize.use_step_kernel(lean, "auto")
+
+
+def test_c_kernel_refuses_bad_input(fused, monkeypatch):
+    env, _ = fused
+    with pytest.raises(ValueError, match="n_steps"):
+        ckernel.make_advance(env, 0)
+    with pytest.raises(ValueError, match="math"):
+        ckernel.make_advance(env, 10, math="fast")
+    with pytest.raises(ValueError, match="threads"):
+        ckernel.make_advance(env, 10, threads=-1)
+    with pytest.raises(ValueError, match="pipeline='fused'"):
+        ckernel.make_advance(sim.make_env(sim.SimConfig(pipeline="lean")), 10)
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    assert not ckernel.available()
+    with pytest.raises(ckernel.CompilerError, match="C compiler"):
+        ckernel.build_async("int walker_lanes(void) { return 8; }")
+
+
+def test_c_emitter_math_matches_numpy(tmp_path, monkeypatch):
+    """The vector sin, cos, exp, log, the NaN-propagating max and min, selects and
+    conversions of the generated C, on inputs over their ranges and the special
+    values, against numpy in float32: within 2 ulp where numpy's result is
+    normal, and the same NaNs, infinities and zeros."""
+    monkeypatch.setenv("REFLEX_MJX_CACHE", str(tmp_path))
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-40, 40, 4000), rng.uniform(-1e-3, 1e-3, 500),
+                        rng.uniform(-100, 100, 500), [0.0, -0.0, np.inf, -np.inf, np.nan,
+                                                       1e-40, 88.7, 89.0, -104.0, -87.0]])
+    y = rng.uniform(-5, 5, x.size)
+    x, y = x.astype(np.float32), y.astype(np.float32)
+
+    def f(a, b):
+        la = jnp.log(jnp.abs(a))
+        return (jnp.sin(a), jnp.cos(a), jnp.exp(a), la, jnp.maximum(a, b),
+                jnp.minimum(a, b), jnp.where(a > b, a, b * 2.0),
+                (a > 0).astype(jnp.float32), jnp.sqrt(jnp.abs(a)), jnp.isfinite(a))
+
+    closed = jax.make_jaxpr(f)(jnp.float32(1), jnp.float32(1))
+    em = ckernel.CEmitter()
+    a_in, b_in = ckernel.CVal("a", np.float32), ckernel.CVal("b", np.float32)
+    outs = em.run_closed(closed, [np.array(a_in, object), np.array(b_in, object)])
+    outs = [em.as_value(o[()]) for o in outs]
+    body = "\n".join("    " + ln for ln in em.const_decls() + em.lines)
+    stores = "\n".join(f"    {'stf' if o.dtype == np.float32 else 'sti'}"
+                       f"(({'float' if o.dtype == np.float32 else 'int32_t'} *)out + "
+                       f"((size_t){k} * n + j), {o.name});" for k, o in enumerate(outs))
+    src = ckernel.prelude() + f"""
+int walker_lanes(void) {{ return W; }}
+int walker_steps_mt(int32_t n, int32_t u1, int64_t u2, int32_t u3, float *xa, int32_t *u4,
+                    const float *xb, float *out, float *u5, float *u6) {{
+  for (int32_t j = 0; j < n; j += W) {{
+    const vf a = ldf(xa + j), b = ldf(xb + j);
+{body}
+{stores}
+  }}
+  return 0;
+}}
+"""
+    lib, _ = ckernel.build(src)
+    n = -(-x.size // 8) * 8
+    xa, xb = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    xa[:x.size], xb[:x.size] = x, y
+    out = np.zeros((len(outs), n), np.float32)
+    P = ctypes.POINTER(ctypes.c_float)
+    lib.walker_steps_mt(n, 0, 0, 1, xa.ctypes.data_as(P), None, xb.ctypes.data_as(P),
+                        out.ctypes.data_as(P), None, None)
+    x64 = x.astype(np.float64)
+    with np.errstate(all="ignore"):
+        ref = [np.sin(x64), np.cos(x64), np.exp(x64), np.log(np.abs(x64)), np.maximum(x, y),
+               np.minimum(x, y), np.where(x > y, x, y * np.float32(2)), (x > 0) * 1.0,
+               np.sqrt(np.abs(x64)), np.isfinite(x)]
+    worst = {}
+    for k, r in enumerate(ref):
+        g = out[k, :x.size]
+        if r.dtype == np.bool_:
+            np.testing.assert_array_equal(g.view(np.int32) != 0, r)
+            continue
+        with np.errstate(over="ignore"):
+            r = r.astype(np.float32)
+        np.testing.assert_array_equal(np.isnan(g), np.isnan(r))
+        fin = np.isfinite(r) & (np.abs(r) >= np.finfo(np.float32).tiny)
+        other = ~fin & ~np.isnan(r)
+        # infinities, zeros and subnormals (exp's tail: to a few subnormal steps)
+        np.testing.assert_allclose(g[other], r[other], rtol=0, atol=1e-44)
+        # ulps of the result, or of 1 for results near zero (sin, cos at their roots)
+        scale = np.maximum(np.abs(r[fin]), 1.0 if k < 2 else 0.0)
+        worst[k] = float(np.max(np.abs(g[fin] - r[fin]) / np.spacing(scale.astype(np.float32))))
+    assert max(worst.values()) <= 2.0, worst
