@@ -80,7 +80,8 @@ def _ctype(dtype) -> str:
         return "vf"
     if dt in (np.int32, np.bool_):
         return "vi"
-    raise NotImplementedError(f"dtype {dt} in the C step kernel")
+    raise NotImplementedError(f"dtype {dt} in the C step kernel (it is float32 code; "
+                              "step_kernel='off' runs float64 on the XLA step)")
 
 
 def _lit(c) -> str:

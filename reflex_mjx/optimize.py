@@ -228,7 +228,9 @@ def use_step_kernel(env: sim.Env, mode: str = "auto", batch: int | None = None) 
         return batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
     from reflex_mjx import ckernel
 
-    return jax.default_backend() == "cpu" and ckernel.available()
+    # the C kernel is float32 code: float64 checks (jax_enable_x64) keep XLA
+    return (jax.default_backend() == "cpu" and not jax.config.read("jax_enable_x64")
+            and ckernel.available())
 
 
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,

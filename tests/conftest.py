@@ -80,6 +80,25 @@ def default_params(muscle_params):
 def contact_params():
     return contact.default_params()
 
+@pytest.fixture(scope="session")
+def walk_2s():
+    """2 s walks of the shipped gait with the XLA step on each pipeline: the
+    reference of the pipeline and step-kernel comparisons."""
+    import jax.numpy as jnp
+
+    from reflex_mjx import sim
+
+    phys = sim.default_phys()
+    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
+    n = sim.n_steps_for(2.0, 5e-4)
+    out = {}
+    for pipe, unroll in (("lean", 1), ("mjx", 1), ("fused", 1)):
+        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
+        out[pipe, unroll] = jax.jit(
+            lambda p, e=e, u=unroll: sim.evaluate(e, p, phys, n, unroll=u))(pv)
+    return out
+
+
 # ---- the step kernels (tests/test_kernel.py, tests/test_ckernel.py)
 @pytest.fixture(scope="session")
 def fused():

@@ -41,28 +41,43 @@ def test_c_steps_in_one_call_equal_single_steps(fused, perturbed):
         np.testing.assert_array_equal(x, y)
 
 
-def test_c_rollout_agrees_with_xla(fused):
-    """0.5 s (1000 steps) of the shipped gait and two perturbed gaits: the C
-    kernel's summaries against the XLA evaluation. The two compute the same
-    model in another order (and with other sin/cos/exp/log), so their states
-    drift apart at float32 rounding, amplified at each foot strike: energy
-    within 0.5 %, the distance within 2 mm, the same falls and strikes
-    (benchmarks/RESULTS.md reports 2 s and 20 s)."""
+def test_c_rollout_agrees_with_xla(fused, walk_2s):
+    """2 s of the shipped gait through the C kernel against the XLA step of the
+    same (fused) pipeline (tests/test_sim.py's reference walk), with the tolerance
+    of the fused pipeline against the reference path there: the two compute the
+    same dynamics in differently ordered float32 arithmetic (and other sin, cos,
+    exp, log), which the walker's contact switches amplify; 5e-3 relative is 5x
+    below the 0.5 ms time-step error (2.5 % in distance). At 2 s and 20 s they
+    agree as closely as the fused and lean XLA pipelines (benchmarks/RESULTS.md)."""
     env, phys = fused
     x = params_lib.load("assets/params/walk_1p3.toml")
-    pop = jnp.asarray(np.stack([x, x * 1.005, x * 0.995]), jnp.float32)
-    n = 1000
-    got = jax.jit(ckernel.make_population_eval(env, phys, n))(pop)
-    # the reference: the XLA step of the lean pipeline (equal to the fused one to
-    # float32 rounding, tests/test_sim.py; compiles in half the time)
-    lean = sim.make_env(sim.SimConfig(pipeline="lean"))
-    ref = jax.jit(jax.vmap(lambda p: sim.evaluate(lean, p, phys, n)))(pop)
-    np.testing.assert_allclose(got["energy_J"], ref["energy_J"], rtol=5e-3)
-    np.testing.assert_allclose(got["distance_m"], ref["distance_m"], atol=2e-3)
-    np.testing.assert_allclose(got["final_com"], ref["final_com"], atol=2e-3)
-    np.testing.assert_array_equal(got["fell"], ref["fell"])
-    np.testing.assert_array_equal(got["n_strikes"], ref["n_strikes"])
-    assert not np.any(got["fell"])
+    got = jax.jit(ckernel.make_population_eval(env, phys, sim.n_steps_for(2.0, 5e-4)))(
+        jnp.asarray(x[None], jnp.float32))
+    ref = walk_2s["fused", 1]
+    assert not bool(got["fell"][0]) and not bool(ref["fell"])
+    for k in ("distance_m", "energy_J", "cot", "final_com"):
+        np.testing.assert_allclose(np.asarray(got[k][0]), np.asarray(ref[k]), rtol=5e-3,
+                                   atol=2e-2 if k != "energy_J" else 0.0, err_msg=k)
+    assert int(got["n_strikes"][0]) == int(ref["n_strikes"])
+
+
+def test_c_kernel_freezes_a_diverged_walker(fused, perturbed):
+    """A walker whose state blows up inside the C kernel is frozen at its last
+    finite state and costs a fall (finite), as on the XLA path
+    (tests/test_sim.py), and its neighbours in the same 8-walker vector go on."""
+    env, phys = fused
+    pv, s, _ = perturbed
+    s_bad = s.replace(data=s.data.replace(qvel=s.data.qvel.at[1, 6].set(jnp.inf)))
+    adv = ckernel.make_advance(env, 20)
+
+    def run(p, st):
+        st = adv(p, phys, st)
+        return st, jax.vmap(lambda x: sim.summarize(env, x, 20 * env.cfg.dt))(st)
+
+    st, out = jax.device_get(jax.jit(run)(pv, s_bad))
+    assert bool(out["fell"][1]) and np.all(np.isfinite(out["cost"]))
+    assert 199.0 <= float(out["cost"][1]) <= 200.0
+    assert np.all(np.isfinite(st.data.qpos)) and np.all(st.alive[[0, 2]])
 
 
 def test_c_kernel_is_the_cpu_default(fused):

@@ -72,10 +72,13 @@ def test_simulate_writes_outputs(tmp_path, capsys):
 
 
 def test_bench_smoke(capsys):
-    """`reflex-mjx bench` in CI size: one JSON line per batch with the documented keys,
-    the MuJoCo C baseline and its ratio."""
+    """`reflex-mjx bench` in CI size, on the default CPU path (the fused pipeline,
+    the C step kernel where a C compiler is found): one JSON line per batch with the
+    documented keys, the MuJoCo C baseline and its ratio."""
+    from reflex_mjx import ckernel
+
     code = cli.main(["bench", "--batch", "1", "2", "--duration", "0.005", "--repeats", "1",
-                     "--baseline"])
+                     "--baseline", "--set", "pipeline=\"fused\""])
     assert code == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
             if line.startswith("{")]
@@ -87,6 +90,7 @@ def test_bench_smoke(capsys):
         assert r["steps_per_s"] > 0 and r["baseline_steps_per_s"] > 0 and r["finite"]
         assert r["ratio_to_mujoco_c"] == pytest.approx(
             r["steps_per_s"] / r["baseline_steps_per_s"])
+        assert r["step_kernel"] == ("c" if ckernel.available() else "off")
 
 
 def test_bench_bad_option(capsys):

@@ -24,9 +24,12 @@ def _two_devices(tmp_path, mode: str) -> dict:
     return _last_json(r.stdout)
 
 
+@pytest.mark.slow
 def test_two_host_devices_match_one_device(tmp_path):
     """Same fitness of every walker on 1 and 2 host devices (5 walkers on 2
-    devices: one pad, which never wins)."""
+    devices: one pad, which never wins). Slow: on CPUs the default evaluation
+    (the C step kernel) uses the cores with threads, not host devices; the XLA
+    step's sharding is what this checks."""
     res = _two_devices(tmp_path, "eval")
     c1, c2 = np.array(res["cost_1"]), np.array(res["cost_2"])
     assert len(set(np.round(c1, 3))) > 1  # the population really differs

@@ -142,19 +142,6 @@ def test_slope_contact_ground_normal(phys, nominal):
     assert abs(h[1].min()) < 1e-5
 
 
-@pytest.fixture(scope="module")
-def walk_2s(phys):
-    """2 s walks of the shipped gait on each pipeline (and lean with unroll 2)."""
-    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
-    n = sim.n_steps_for(2.0, 5e-4)
-    out = {}
-    for pipe, unroll in (("lean", 1), ("mjx", 1), ("lean", 2), ("fused", 1)):
-        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
-        out[pipe, unroll] = jax.jit(
-            lambda p, e=e, u=unroll: sim.evaluate(e, p, phys, n, unroll=u))(pv)
-    return out
-
-
 def test_lean_pipeline_matches_mjx_reference(walk_2s):
     """The lean path (lean MJX stages, foot Jacobians) and the reference path
     (full mjx.fwd_position/fwd_velocity + xfrc_accumulate) agree on a 2 s walk.
@@ -168,14 +155,23 @@ def test_lean_pipeline_matches_mjx_reference(walk_2s):
     for k in ("distance_m", "energy_J", "cot"):
         np.testing.assert_allclose(np.asarray(out["lean"][k]), np.asarray(out["mjx"][k]),
                                    rtol=1e-3, atol=1e-4)
-        # scan unrolling changes nothing
-        np.testing.assert_allclose(np.asarray(walk_2s["lean", 2][k]),
-                                   np.asarray(out["lean"][k]), rtol=1e-5, atol=1e-6)
     assert int(out["lean"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
     with pytest.raises(ValueError, match="pipeline"):
         sim.make_env(sim.with_options(sim.SimConfig(), pipeline="fast"))
     with pytest.raises(ValueError, match="fused_stages"):
         sim.make_env(sim.with_options(sim.SimConfig(), fused_stages="yes"))
+
+
+@pytest.mark.slow
+def test_scan_unrolling_changes_nothing(walk_2s):
+    """The 2 s walk with the rollout's scan unrolled by 2 equals the plain one."""
+    phys = sim.default_phys()
+    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
+    e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline="lean"))
+    got = jax.jit(lambda p: sim.evaluate(e, p, phys, sim.n_steps_for(2.0, 5e-4), unroll=2))(pv)
+    for k in ("distance_m", "energy_J", "cot"):
+        np.testing.assert_allclose(np.asarray(got[k]), np.asarray(walk_2s["lean", 1][k]),
+                                   rtol=1e-5, atol=1e-6)
 
 
 def test_fused_pipeline_matches_mjx_reference(walk_2s):
