@@ -29,6 +29,7 @@ import concurrent.futures
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -458,9 +459,39 @@ def find_compiler() -> str | None:
 
 
 def cache_dir() -> Path:
+    """Where compiled kernels are kept: $REFLEX_MJX_CACHE, else
+    $XDG_CACHE_HOME/reflex_mjx or ~/.cache/reflex_mjx; a directory under the
+    system's temporary directory where that cannot be written."""
     base = os.environ.get("REFLEX_MJX_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "reflex_mjx")
-    return Path(base) / "ckernel"
+    d = Path(base) / "ckernel"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        if os.access(d, os.W_OK):
+            return d
+    except OSError:
+        pass
+    d = Path(tempfile.gettempdir()) / f"reflex_mjx-{os.getuid()}" / "ckernel"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def host_id() -> str:
+    """The CPU that ``-march=native`` compiles for (machine, model and feature
+    flags): part of the cache key, so that a home directory shared by machines
+    with different CPUs never hands one a library built for another."""
+    parts = [platform.machine(), platform.processor()]
+    try:
+        with open("/proc/cpuinfo") as f:
+            info = f.read()
+        for key in ("model name", "flags"):
+            for line in info.splitlines():
+                if line.startswith(key):
+                    parts.append(line.split(":", 1)[1].strip())
+                    break
+    except OSError:
+        pass
+    return "\0".join(parts)
 
 
 _LIBS: dict = {}
@@ -496,6 +527,10 @@ def _load(so: Path) -> ctypes.CDLL:
     return lib
 
 
+def _cache_key(source: str, cc: str, flags) -> str:
+    return hashlib.sha256("\0".join([source, cc, *flags, host_id()]).encode()).hexdigest()[:24]
+
+
 def build_async(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | None = None,
                 cache: bool = True) -> concurrent.futures.Future:
     """Compile ``source`` to a shared library in the background (or take it from
@@ -507,7 +542,7 @@ def build_async(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | N
         raise CompilerError("the C step kernel needs a C compiler ($CC, or gcc or clang "
                             f"on the PATH; $CC={os.environ.get('CC', '')!r}); "
                             "step_kernel='off' uses the XLA step")
-    key = hashlib.sha256("\0".join([source, cc, *flags]).encode()).hexdigest()[:24]
+    key = _cache_key(source, cc, flags)
     so = cache_dir() / f"walker_{key}.so"
 
     def job():

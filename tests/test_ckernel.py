@@ -173,3 +173,16 @@ int walker_steps_mt(int32_t n, int32_t u1, int64_t u2, int32_t u3, float *xa, in
         scale = np.maximum(np.abs(r[fin]), 1.0 if k < 2 else 0.0)
         worst[k] = float(np.max(np.abs(g[fin] - r[fin]) / np.spacing(scale.astype(np.float32))))
     assert max(worst.values()) <= 2.0, worst
+
+
+def test_cache_dir_falls_back_and_keys_on_the_cpu(monkeypatch, tmp_path):
+    monkeypatch.setenv("REFLEX_MJX_CACHE", "/dev/null/cannot")  # not a directory
+    d = ckernel.cache_dir()
+    assert d.is_dir() and str(d).startswith(str(__import__("tempfile").gettempdir()))
+    monkeypatch.setenv("REFLEX_MJX_CACHE", str(tmp_path))
+    assert ckernel.cache_dir() == tmp_path / "ckernel"
+    # a library built for one CPU is never found for another
+    src = ckernel.prelude() + "int walker_lanes(void) { return W; }\n"
+    key_here = ckernel._cache_key(src, "cc", ())
+    monkeypatch.setattr(ckernel, "host_id", lambda: "another cpu")
+    assert ckernel._cache_key(src, "cc", ()) != key_here
