@@ -45,8 +45,11 @@ from reflex_mjx import kernel
 # vector width (float32 lanes); 8 fills an AVX2 register
 LANES = 8
 MATH_MODES = ("poly", "libm")
-DEFAULT_FLAGS = ("-O2", "-fira-region=one", "-fira-algorithm=priority", "-march=native",
-                 "-fno-math-errno", "-fno-trapping-math")
+DEFAULT_FLAGS = ("-O2", "-march=native", "-fno-math-errno", "-fno-trapping-math")
+# GCC's register allocator in one region with priority colouring: the 14,000-
+# statement loop body compiles in 19 s instead of 27 s at the same speed
+# (benchmarks/RESULTS.md); other compilers do not know these flags
+GCC_FLAGS = ("-fira-region=one", "-fira-algorithm=priority")
 
 
 class CompilerError(RuntimeError):
@@ -527,11 +530,26 @@ def _load(so: Path) -> ctypes.CDLL:
     return lib
 
 
+_IS_GCC: dict = {}
+
+
+def default_flags(cc: str) -> tuple[str, ...]:
+    """:data:`DEFAULT_FLAGS`, with :data:`GCC_FLAGS` where ``cc`` is GCC."""
+    if cc not in _IS_GCC:
+        try:
+            out = subprocess.run([cc, "--version"], capture_output=True, text=True,
+                                 timeout=30).stdout
+        except (OSError, subprocess.SubprocessError):
+            out = ""
+        _IS_GCC[cc] = "Free Software Foundation" in out and "clang" not in out.lower()
+    return DEFAULT_FLAGS + (GCC_FLAGS if _IS_GCC[cc] else ())
+
+
 def _cache_key(source: str, cc: str, flags) -> str:
     return hashlib.sha256("\0".join([source, cc, *flags, host_id()]).encode()).hexdigest()[:24]
 
 
-def build_async(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | None = None,
+def build_async(source: str, flags: tuple[str, ...] | None = None, cc: str | None = None,
                 cache: bool = True) -> concurrent.futures.Future:
     """Compile ``source`` to a shared library in the background (or take it from
     the on-disk cache) and load it. The future's result is ``(library, info)``,
@@ -542,6 +560,7 @@ def build_async(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | N
         raise CompilerError("the C step kernel needs a C compiler ($CC, or gcc or clang "
                             f"on the PATH; $CC={os.environ.get('CC', '')!r}); "
                             "step_kernel='off' uses the XLA step")
+    flags = default_flags(cc) if flags is None else tuple(flags)
     key = _cache_key(source, cc, flags)
     so = cache_dir() / f"walker_{key}.so"
 
@@ -556,7 +575,7 @@ def build_async(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | N
         return _LIBS[key]
 
 
-def build(source: str, flags: tuple[str, ...] = DEFAULT_FLAGS, cc: str | None = None,
+def build(source: str, flags: tuple[str, ...] | None = None, cc: str | None = None,
           cache: bool = True) -> tuple[ctypes.CDLL, dict]:
     """:func:`build_async`, waited for."""
     return build_async(source, flags, cc, cache).result()
@@ -588,7 +607,7 @@ def default_threads() -> int:
 
 
 def make_advance(env, n_steps: int, threads: int | None = None, math: str = "poly",
-                 flags: tuple[str, ...] = DEFAULT_FLAGS, cache: bool = True,
+                 flags: tuple[str, ...] | None = None, cache: bool = True,
                  info: dict | None = None):
     """Function (pvecs (B, 48), phys, s) -> the batched state ``s`` advanced by
     ``n_steps`` steps through the C step kernel (all walkers at the same step
@@ -601,7 +620,7 @@ def make_advance(env, n_steps: int, threads: int | None = None, math: str = "pol
       threads: threads of the C kernel (default: the CPUs this process may use).
       math: "poly" (vector polynomials, the default) or "libm" (the C library
         lane by lane, a check; about twice as slow).
-      flags: C compiler flags.
+      flags: C compiler flags (None: :func:`default_flags` of the compiler).
       cache: reuse a shared library compiled earlier from the same source.
       info: if given, filled with ``n_ops`` and ``lower_s`` when the function is
         traced, and with ``compile_s`` and ``cached`` once the library is built.
@@ -684,7 +703,7 @@ def make_rollout(env, n_steps: int, **kw):
 
 def make_population_eval(env, phys, n_steps: int, threads: int | None = None,
                          math: str = "poly", keys=None, info: dict | None = None,
-                         flags: tuple[str, ...] = DEFAULT_FLAGS):
+                         flags: tuple[str, ...] | None = None):
     """Function (P, 48) values -> dict of (P,) summaries (:func:`sim.summarize`)
     computed with the C step kernel. Not jitted."""
     run = make_rollout(env, n_steps, threads=threads, math=math, flags=flags, info=info)

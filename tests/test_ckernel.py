@@ -186,3 +186,16 @@ def test_cache_dir_falls_back_and_keys_on_the_cpu(monkeypatch, tmp_path):
     key_here = ckernel._cache_key(src, "cc", ())
     monkeypatch.setattr(ckernel, "host_id", lambda: "another cpu")
     assert ckernel._cache_key(src, "cc", ()) != key_here
+
+
+def test_gcc_only_flags_go_to_gcc_alone(tmp_path):
+    """The register-allocator flags are GCC's; another compiler (clang, the cc of
+    macOS) gets the portable flags only."""
+    fake = tmp_path / "clang"
+    fake.write_text("#!/bin/sh\necho 'clang version 18.0.0'\n")
+    fake.chmod(0o755)
+    assert ckernel.default_flags(str(fake)) == ckernel.DEFAULT_FLAGS
+    cc = ckernel.find_compiler()
+    if "Free Software Foundation" in __import__("subprocess").run(
+            [cc, "--version"], capture_output=True, text=True).stdout:
+        assert ckernel.default_flags(cc) == ckernel.DEFAULT_FLAGS + ckernel.GCC_FLAGS
