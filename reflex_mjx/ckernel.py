@@ -641,17 +641,16 @@ def make_advance(env, n_steps: int, threads: int | None = None, math: str = "pol
                          f"over the tree), got {env.cfg.pipeline!r}")
     built: dict = {}
 
-    def lib_for(pv, phys, s):
+    def plan_for(pv, phys, s):
+        """The step plan; its C source is emitted and its compile started once."""
         if "future" not in built:
             t = time.perf_counter()
-            pv1 = jax.tree.map(lambda x: x[0], pv)
-            s1 = jax.tree.map(lambda x: x[0], s)
-            plan = kernel.StepPlan(env, pv1, phys, s1)
+            plan = kernel.StepPlan.for_batch(env, pv, phys, s)
             src, n_ops = emit_source(plan, math)
             if info is not None:
                 info.update(n_ops=n_ops, lower_s=time.perf_counter() - t)
             built.update(plan=plan, future=build_async(src, flags, cache=cache))
-        return built["plan"], built["future"]
+        return built["plan"]
 
     def library():
         lib, binfo = built["future"].result()
@@ -661,7 +660,7 @@ def make_advance(env, n_steps: int, threads: int | None = None, math: str = "pol
 
     def advance(pvecs, phys, s):
         B = pvecs.shape[0]
-        plan, _ = lib_for(pvecs, phys, s)
+        plan = plan_for(pvecs, phys, s)
         Bp = -(-B // LANES) * LANES
         f, i, P, bufs = plan.columns(s, pvecs, phys, Bp)
         shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (f, i, *bufs))

@@ -461,6 +461,12 @@ class StepPlan:
         if self.p_size["i"]:
             raise NotImplementedError("integer parameters")
 
+    @classmethod
+    def for_batch(cls, env, pvecs, phys, s) -> "StepPlan":
+        """The plan of a batch (leading axis) of walkers, from its first."""
+        first = lambda t: jax.tree.map(lambda x: x[0], t)  # noqa: E731
+        return cls(env, first(pvecs), phys, first(s))
+
     # per-walker packing (vmapped by the caller), values last axis = batch
     def pack_state(self, s):
         core_s = s.replace(buf_long=None, buf_mid=None, buf_short=None)
@@ -622,9 +628,7 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
 
     def plan_for(pv, phys, s0):
         if "plan" not in plans:
-            pv1 = jax.tree.map(lambda x: x[0], pv)
-            s1 = jax.tree.map(lambda x: x[0], s0)
-            plans["plan"] = StepPlan(env, pv1, phys, s1)
+            plans["plan"] = StepPlan.for_batch(env, pv, phys, s0)
         return plans["plan"]
 
     def run(pvecs, phys):

@@ -267,8 +267,7 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         return {k: out[k] for k in keys}
 
     check_step_kernel_mode(step_kernel)
-    on_cpu = jax.default_backend() == "cpu"
-    if step_kernel != "off" and on_cpu:
+    if step_kernel != "off" and jax.default_backend() == "cpu":
         if use_step_kernel(env, step_kernel):
             from reflex_mjx import ckernel
 
