@@ -71,7 +71,6 @@ class CVal:
 
 _CMP = {"eq": "==", "ne": "!=", "lt": "<", "le": "<=", "gt": ">", "ge": ">="}
 _BIN = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
-_BOOL_OUT = set(_CMP) | {"is_finite"}
 _UNARY_F = {"sin": "vsin", "cos": "vcos", "exp": "vexp", "log": "vlog", "sqrt": "vsqrt",
             "abs": "vabs", "tanh": "vtanh", "log1p": "vlog1p", "expm1": "vexpm1",
             "floor": "vfloor", "ceil": "vceil", "round": "vround", "rsqrt": "vrsqrt",
@@ -138,13 +137,7 @@ class CEmitter(kernel.Scalarizer):
         fn = "ldf" if np.dtype(dtype) == np.float32 else "ldi"
         return self._new(dtype, f"{fn}({addr})")
 
-    def elem(self, prim, params: dict, xs: list):
-        if all(kernel._is_const(x) for x in xs):
-            return kernel._fold(prim, params, xs)
-        simple = self._simplify(prim.name, xs)
-        if simple is not None:
-            return simple
-        self.n_ops += 1
+    def op(self, prim, params: dict, xs: list):
         vals = [self.as_value(x) for x in xs]
         dtype, expr = self._expr(prim.name, params, vals)
         return self._new(dtype, expr)
@@ -353,15 +346,14 @@ def prelude(math: str = "poly", lanes: int = LANES) -> str:
 
 
 def emit_source(plan: kernel.StepPlan, math: str = "poly", lanes: int = LANES) -> tuple[str, int]:
-    """C source of ``walker_steps`` for a :class:`reflex_mjx.kernel.StepPlan`,
+    """C source of ``walker_steps_mt`` for a :class:`reflex_mjx.kernel.StepPlan`,
     and the number of vector operations per step.
 
-    The generated function advances walkers ``[b_lo, b_hi)`` (multiples of the
+    The generated function advances all ``Bp`` walkers (a multiple of the
     vector width) of arrays laid out (value, walker) by ``n`` steps from step
     index ``i0``: state ``f`` (nf, Bp) float32 and ``iv`` (ni, Bp) int32 in
     place, parameters ``P`` (npar, Bp), delay lines ``bl``, ``bm``, ``bs``
-    (length, size, Bp) in place. ``walker_steps_mt`` splits the blocks over
-    threads.
+    (length, size, Bp) in place, its blocks of walkers split over threads.
     """
     nf, ni, npar = plan.s_size["f"], plan.s_size["i"], plan.p_size["f"]
     dsz = [int(np.prod(sh)) for sh in plan.delay_shapes]
@@ -381,7 +373,6 @@ def emit_source(plan: kernel.StepPlan, math: str = "poly", lanes: int = LANES) -
     n_ops = em.n_ops
 
     out = [prelude(math, lanes)]
-    out.append(f"#define NF {nf}\n#define NI {ni}\n#define NP {npar}\n")
     out.append("static void block_steps(int32_t n, int32_t i0, int64_t Bp, int64_t b,\n"
                "    float *restrict f, int32_t *restrict iv, const float *restrict P,\n"
                "    float *restrict bl, float *restrict bm, float *restrict bs) {")

@@ -185,6 +185,10 @@ class Scalarizer:
         if simple is not None:
             return simple
         self.n_ops += 1
+        return self.op(prim, params, xs)
+
+    def op(self, prim, params: dict, xs: list):
+        """The operation on non-constant scalars (what subclasses emit instead)."""
         if self.numpy:
             return np.broadcast_to(np.asarray(_fold(prim, params, xs)), self.shape)
         return prim.bind(*[self.as_value(x) for x in xs], **params)
