@@ -107,6 +107,11 @@ class CEmitter(kernel.Scalarizer):
     variables: every operation appends one statement to :attr:`lines`, every
     constant that reaches an operation becomes a splat in :attr:`consts`."""
 
+    # the forms that differ between vector C and scalar (CUDA) C
+    CMP = "({a} {op} {b})"
+    IS_FINITE = "((((vi){a}) & 0x7f800000) != 0x7f800000)"
+    TO_FLOAT = "__builtin_convertvector({a}, vf)"
+
     def __init__(self):
         super().__init__(())
         self.lines: list[str] = []
@@ -142,15 +147,14 @@ class CEmitter(kernel.Scalarizer):
         dtype, expr = self._expr(prim.name, params, vals)
         return self._new(dtype, expr)
 
-    @staticmethod
-    def _expr(name: str, params: dict, xs: list[CVal]) -> tuple[np.dtype, str]:
+    def _expr(self, name: str, params: dict, xs: list[CVal]) -> tuple[np.dtype, str]:
         a = xs[0].name
         dt = xs[-1].dtype
         isf = xs[0].dtype == np.float32
         if name in _BIN:
             return dt, f"{a} {_BIN[name]} {xs[1].name}"
         if name in _CMP:
-            return np.dtype(np.bool_), f"({a} {_CMP[name]} {xs[1].name})"
+            return np.dtype(np.bool_), self.CMP.format(a=a, op=_CMP[name], b=xs[1].name)
         if name == "neg":
             return dt, f"-{a}"
         if name in ("max", "min"):
@@ -180,7 +184,7 @@ class CEmitter(kernel.Scalarizer):
         if name == "square":
             return dt, f"{a} * {a}"
         if name == "is_finite":
-            return np.dtype(np.bool_), f"((((vi){a}) & 0x7f800000) != 0x7f800000)"
+            return np.dtype(np.bool_), self.IS_FINITE.format(a=a)
         if name == "sign" and isf:
             return dt, f"vsignf({a})"
         if name == "atan2":
@@ -201,7 +205,7 @@ class CEmitter(kernel.Scalarizer):
             else:
                 src = a
             if new == np.float32:
-                return new, f"__builtin_convertvector({src}, vf)"
+                return new, self.TO_FLOAT.format(a=src)
             if new == np.int32:
                 if old == np.float32:
                     return new, f"vf2i({a})"
@@ -345,6 +349,70 @@ def prelude(math: str = "poly", lanes: int = LANES) -> str:
             .replace("__MATH_LIBM__", "1" if math == "libm" else "0"))
 
 
+class StepSource:
+    """One step of a :class:`reflex_mjx.kernel.StepPlan` as C statements, for
+    the kernels that write it out (this module's and :mod:`reflex_mjx.cukernel`).
+
+    The step reads the state from the variables ``s<k>`` (float) and
+    ``si<k>`` (int), the parameters from ``p<k>``, the delayed samples from
+    the delay lines ``bl``, ``bm``, ``bs`` (length, size, Bp) at the slots
+    ``sl0``-``sl2`` of walker ``b``; :attr:`lines` compute it,
+    :meth:`tail` writes the delay lines and the new state back.
+    """
+
+    def __init__(self, plan: kernel.StepPlan, em: CEmitter):
+        self.nf, self.ni = plan.s_size["f"], plan.s_size["i"]
+        self.npar = plan.p_size["f"]
+        self.dsz = [int(np.prod(sh)) for sh in plan.delay_shapes]
+        self.dlen = list(plan.delay_len)
+        f_in = [CVal(f"s{k}", np.float32) for k in range(self.nf)]
+        i_in = [CVal(f"si{k}", np.int32) for k in range(self.ni)]
+        p_in = [CVal(f"p{k}", np.float32) for k in range(self.npar)]
+        delayed = [[em.load(np.float32, self.delay_addr(j, k)) for k in range(self.dsz[j])]
+                   for j in range(3)]
+        f_new, i_new, writes = plan.step_objects(em, f_in, i_in, delayed, p_in)
+        self.f_new = [em.as_value(v) for v in f_new]
+        self.i_new = [em.as_value(v) for v in i_new]
+        self.writes = [[em.as_value(v) for v in w] for w in writes]
+        self.consts = em.const_decls()
+        self.lines = em.lines
+        self.n_ops = em.n_ops
+
+    DELAY = ("bl", "bm", "bs")
+
+    def delay_addr(self, j: int, k: int) -> str:
+        return f"{self.DELAY[j]} + ((size_t)sl{j} * {self.dsz[j]} + {k}) * Bp + b"
+
+    def head(self) -> list[str]:
+        """The step index and the delay-line slots of loop iteration ``t``."""
+        return (["const int32_t step = i0 + t;"]
+                + [f"const int32_t sl{j} = step % {self.dlen[j]};" for j in range(3)])
+
+    def tail(self) -> list[str]:
+        out = [f"stf({self.delay_addr(j, k)}, {v.name});"
+               for j in range(3) for k, v in enumerate(self.writes[j])]
+        out += [f"s{k} = {v.name};" for k, v in enumerate(self.f_new)]
+        out += [f"si{k} = {v.name};" for k, v in enumerate(self.i_new)]
+        return out
+
+    def body(self, f_in: str = "f", i_in: str = "iv", f_out: str = "f",
+             i_out: str = "iv") -> list[str]:
+        """The statements of a function that advances walker (block) ``b`` by
+        ``n`` steps from step index ``i0``: state from the arrays ``f_in`` and
+        ``i_in`` (value, walker), to ``f_out`` and ``i_out``; parameters from
+        ``P``."""
+        out = list(self.consts)
+        out += [f"vf s{k} = ldf({f_in} + (size_t){k} * Bp + b);" for k in range(self.nf)]
+        out += [f"vi si{k} = ldi({i_in} + (size_t){k} * Bp + b);" for k in range(self.ni)]
+        out += [f"const vf p{k} = ldf(P + (size_t){k} * Bp + b);" for k in range(self.npar)]
+        out.append("for (int32_t t = 0; t < n; t++) {")
+        out += ["  " + ln for ln in self.head() + self.lines + self.tail()]
+        out.append("}")
+        out += [f"stf({f_out} + (size_t){k} * Bp + b, s{k});" for k in range(self.nf)]
+        out += [f"sti({i_out} + (size_t){k} * Bp + b, si{k});" for k in range(self.ni)]
+        return out
+
+
 def emit_source(plan: kernel.StepPlan, math: str = "poly", lanes: int = LANES) -> tuple[str, int]:
     """C source of ``walker_steps_mt`` for a :class:`reflex_mjx.kernel.StepPlan`,
     and the number of vector operations per step.
@@ -355,46 +423,15 @@ def emit_source(plan: kernel.StepPlan, math: str = "poly", lanes: int = LANES) -
     place, parameters ``P`` (npar, Bp), delay lines ``bl``, ``bm``, ``bs``
     (length, size, Bp) in place, its blocks of walkers split over threads.
     """
-    nf, ni, npar = plan.s_size["f"], plan.s_size["i"], plan.p_size["f"]
-    dsz = [int(np.prod(sh)) for sh in plan.delay_shapes]
-    dlen = plan.delay_len
-    em = CEmitter()
-    f_in = [CVal(f"s{k}", np.float32) for k in range(nf)]
-    i_in = [CVal(f"si{k}", np.int32) for k in range(ni)]
-    p_in = [CVal(f"p{k}", np.float32) for k in range(npar)]
-    delayed = []
-    for j, name in enumerate(("bl", "bm", "bs")):
-        delayed.append([em.load(np.float32, f"{name} + ((size_t)sl{j} * {dsz[j]} + {k}) * Bp + b")
-                        for k in range(dsz[j])])
-    f_new, i_new, writes = plan.step_objects(em, f_in, i_in, delayed, p_in)
-    f_new = [em.as_value(v) for v in f_new]
-    i_new = [em.as_value(v) for v in i_new]
-    writes = [[em.as_value(v) for v in w] for w in writes]
-    n_ops = em.n_ops
-
+    st = StepSource(plan, CEmitter())
     out = [prelude(math, lanes)]
     out.append("static void block_steps(int32_t n, int32_t i0, int64_t Bp, int64_t b,\n"
                "    float *restrict f, int32_t *restrict iv, const float *restrict P,\n"
                "    float *restrict bl, float *restrict bm, float *restrict bs) {")
-    out += ["  " + c for c in em.const_decls()]
-    out += [f"  vf s{k} = ldf(f + (size_t){k} * Bp + b);" for k in range(nf)]
-    out += [f"  vi si{k} = ldi(iv + (size_t){k} * Bp + b);" for k in range(ni)]
-    out += [f"  const vf p{k} = ldf(P + (size_t){k} * Bp + b);" for k in range(npar)]
-    out.append("  for (int32_t t = 0; t < n; t++) {")
-    out.append("    const int32_t step = i0 + t;")
-    out += [f"    const int32_t sl{j} = step % {dlen[j]};" for j in range(3)]
-    out += ["    " + ln for ln in em.lines]
-    for j, name in enumerate(("bl", "bm", "bs")):
-        out += [f"    stf({name} + ((size_t)sl{j} * {dsz[j]} + {k}) * Bp + b, {v.name});"
-                for k, v in enumerate(writes[j])]
-    out += [f"    s{k} = {v.name};" for k, v in enumerate(f_new)]
-    out += [f"    si{k} = {v.name};" for k, v in enumerate(i_new)]
-    out.append("  }")
-    out += [f"  stf(f + (size_t){k} * Bp + b, s{k});" for k in range(nf)]
-    out += [f"  sti(iv + (size_t){k} * Bp + b, si{k});" for k in range(ni)]
+    out += ["  " + ln for ln in st.body()]
     out.append("}")
     out.append(_DRIVER)
-    return "\n".join(out) + "\n", n_ops
+    return "\n".join(out) + "\n", st.n_ops
 
 
 _DRIVER = r"""
@@ -620,16 +657,12 @@ def make_advance(env, n_steps: int, threads: int | None = None, math: str = "pol
     background while XLA compiles the rest; the first call waits for it
     (:func:`wait_builds`). Not jitted; the C call is a :func:`jax.pure_callback`.
     """
-    if n_steps < 1:
-        raise ValueError(f"n_steps must be positive, got {n_steps}")
+    kernel.check_rollout_args(env, n_steps)
     if math not in MATH_MODES:
         raise ValueError(f"math must be one of {MATH_MODES}, got {math!r}")
     n_threads = threads or default_threads()
     if n_threads < 1:
         raise ValueError(f"threads must be positive, got {threads}")
-    if env.cfg.pipeline != "fused":
-        raise ValueError("the step kernel needs pipeline='fused' (MJX's stages loop "
-                         f"over the tree), got {env.cfg.pipeline!r}")
     built: dict = {}
 
     def plan_for(pv, phys, s):
@@ -700,6 +733,6 @@ def make_population_eval(env, phys, n_steps: int, threads: int | None = None,
     return kernel.summarized(env, phys, n_steps, run, keys)
 
 
-__all__ = ["CEmitter", "CompilerError", "LANES", "available", "build", "build_async",
+__all__ = ["CEmitter", "CompilerError", "LANES", "StepSource", "available", "build", "build_async",
            "emit_source", "make_advance", "make_population_eval", "make_rollout",
            "wait_builds"]

@@ -413,6 +413,20 @@ def summary_leaves(env, s) -> list[int]:
     return [k for k, u in enumerate(used) if u]
 
 
+def check_fused(env) -> None:
+    """The step kernels trace the fused pipeline's step."""
+    if env.cfg.pipeline != "fused":
+        raise ValueError("the step kernel needs pipeline='fused' (MJX's stages loop "
+                         f"over the tree), got {env.cfg.pipeline!r}")
+
+
+def check_rollout_args(env, n_steps: int) -> None:
+    """The arguments that every step kernel's rollout checks."""
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be positive, got {n_steps}")
+    check_fused(env)
+
+
 class StepPlan:
     """The step as a scalar program, and what the kernel carries: the state
     leaves that the step or the summary read (one walker's ``pvec``, ``phys``
@@ -421,9 +435,7 @@ class StepPlan:
     def __init__(self, env, pvec, phys, s0):
         from reflex_mjx import sim
 
-        if env.cfg.pipeline != "fused":
-            raise ValueError("the step kernel needs pipeline='fused' (MJX's stages loop "
-                             f"over the tree), got {env.cfg.pipeline!r}")
+        check_fused(env)
         self.env = env
         core_s = s0.replace(buf_long=None, buf_mid=None, buf_short=None)
         s_leaves, self.s_tree = jax.tree.flatten(core_s)
@@ -626,8 +638,7 @@ def make_rollout(env, n_steps: int, block: int = 1, steps_per_call: int = 2000,
 
     if block & (block - 1) or block < 1:
         raise ValueError(f"block must be a power of two, got {block}")
-    if n_steps < 1:
-        raise ValueError(f"n_steps must be positive, got {n_steps}")
+    check_rollout_args(env, n_steps)
     plans: dict = {}
 
     def plan_for(pv, phys, s0):

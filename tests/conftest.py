@@ -82,8 +82,9 @@ def contact_params():
 
 @pytest.fixture(scope="session")
 def walk_2s():
-    """2 s walks of the shipped gait with the XLA step on each pipeline: the
-    reference of the pipeline and step-kernel comparisons."""
+    """2 s walks of the shipped gait with the XLA step, by (pipeline, unroll): the
+    reference of the pipeline and step-kernel comparisons. Each walk is compiled
+    and run when a test first asks for it."""
     import jax.numpy as jnp
 
     from reflex_mjx import sim
@@ -91,12 +92,15 @@ def walk_2s():
     phys = sim.default_phys()
     pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
     n = sim.n_steps_for(2.0, 5e-4)
-    out = {}
-    for pipe, unroll in (("lean", 1), ("mjx", 1), ("fused", 1)):
-        e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
-        out[pipe, unroll] = jax.jit(
-            lambda p, e=e, u=unroll: sim.evaluate(e, p, phys, n, unroll=u))(pv)
-    return out
+
+    class Walks(dict):
+        def __missing__(self, key):
+            pipe, unroll = key
+            e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline=pipe))
+            self[key] = jax.jit(lambda p: sim.evaluate(e, p, phys, n, unroll=unroll))(pv)
+            return self[key]
+
+    return Walks()
 
 
 # ---- the step kernels (tests/test_kernel.py, tests/test_ckernel.py)

@@ -42,18 +42,19 @@ def test_c_steps_in_one_call_equal_single_steps(fused, perturbed):
 
 
 def test_c_rollout_agrees_with_xla(fused, walk_2s):
-    """2 s of the shipped gait through the C kernel against the XLA step of the
-    same (fused) pipeline (tests/test_sim.py's reference walk), with the tolerance
-    of the fused pipeline against the reference path there: the two compute the
-    same dynamics in differently ordered float32 arithmetic (and other sin, cos,
-    exp, log), which the walker's contact switches amplify; 5e-3 relative is 5x
-    below the 0.5 ms time-step error (2.5 % in distance). At 2 s and 20 s they
-    agree as closely as the fused and lean XLA pipelines (benchmarks/RESULTS.md)."""
+    """2 s of the shipped gait through the C kernel (the fast path) against the
+    reference path (MJX's own stages, XLA; tests/test_sim.py's reference walk),
+    with the tolerance of the fused pipeline against the reference path there:
+    the two compute the same dynamics in differently ordered float32 arithmetic
+    (and other sin, cos, exp, log), which the walker's contact switches amplify;
+    5e-3 relative is 5x below the 0.5 ms time-step error (2.5 % in distance). At
+    2 s and 20 s the C kernel and the fused XLA step agree as closely as the
+    fused and lean XLA pipelines (benchmarks/RESULTS.md)."""
     env, phys = fused
     x = params_lib.load("assets/params/walk_1p3.toml")
     got = jax.jit(ckernel.make_population_eval(env, phys, sim.n_steps_for(2.0, 5e-4)))(
         jnp.asarray(x[None], jnp.float32))
-    ref = walk_2s["fused", 1]
+    ref = walk_2s["mjx", 1]
     assert not bool(got["fell"][0]) and not bool(ref["fell"])
     for k in ("distance_m", "energy_J", "cot", "final_com"):
         np.testing.assert_allclose(np.asarray(got[k][0]), np.asarray(ref[k]), rtol=5e-3,

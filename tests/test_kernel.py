@@ -89,10 +89,8 @@ def test_kernel_refuses_bad_input(fused):
     with pytest.raises(ValueError, match="n_steps"):
         kernel.make_rollout(env, 0)
     lean = sim.make_env(sim.SimConfig(pipeline="lean"))
-    run = kernel.make_rollout(lean, 10)
-    pv = jnp.asarray(np.tile(params_lib.default_table().nominal, (2, 1)), jnp.float32)
     with pytest.raises(ValueError, match="pipeline='fused'"):
-        jax.eval_shape(run, pv, sim.default_phys())
+        kernel.make_rollout(lean, 10)
 
 
 @pytest.mark.slow

@@ -36,6 +36,7 @@ def test_smoke_and_resume_equals_uninterrupted(tmp_path):
     # interrupted after 2 generations (as if killed), then resumed to 4
     part = optimize.Optimizer(_cfg(generations=2), start, tmp_path / "part",
                               log=lambda *_: None)
+    part._gen_fns = full._gen_fns  # compiled once for the three runs
     part.run()
     # a kill -9 after the checkpoint can leave extra history rows: simulate one
     with open(tmp_path / "part" / "history.csv", "a") as f:

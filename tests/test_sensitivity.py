@@ -4,7 +4,9 @@
   functions at interior points (away from their switches).
 * A float64 finite-difference check of the outcome Jacobian on a switch-free
   window (``JAX_ENABLE_X64=1 python -m pytest -m x64``).
-* Finite gradients through ~100 steps (default run) and one stride (slow).
+* Finite gradients through ~100 steps and one stride (both slow; the default run
+  differentiates the muscle, contact, delay, reflex and rigid-body parts on
+  their own).
 """
 
 from __future__ import annotations
@@ -296,6 +298,7 @@ def walker():
     return env, phys, pv, sensitivity.pack(env, pv, phys)
 
 
+@pytest.mark.slow
 def test_gradient_finite_100_steps(walker, fast_compile):
     """d(speed + CoT)/dx through 100 steps from the initial state is finite
     and non-zero for the controller and physical groups."""

@@ -24,14 +24,20 @@ def nominal():
     return jnp.asarray(params.default_table().nominal, jnp.float32)
 
 
-def test_split_step_matches_mujoco_c(env, phys, nominal, fast_compile):
+@pytest.fixture(scope="module")
+def init(env):
+    """sim.init_state compiled once (op by op it takes tens of seconds)."""
+    return jax.jit(lambda p, ph: sim.init_state(env, p, ph))
+
+
+def test_split_step_matches_mujoco_c(env, phys, nominal, init, fast_compile):
     """Our split step and mujoco.mj_step agree when fed the same applied forces.
 
     The walker is lifted 0.3 m so no contact (and no implicit contact damping)
     acts; the muscle and joint-limit torques and the foot forces are applied
     identically to both engines for 40 steps.
     """
-    s0 = sim.init_state(env, nominal, phys)
+    s0 = init(nominal, phys)
     d = s0.data
     s0 = s0.replace(data=d.replace(qpos=d.qpos.at[2].add(0.3),
                                    qvel=d.qvel.at[6:].set(0.3)))
@@ -72,9 +78,9 @@ def test_rollout_summary_is_finite_and_a_fall_is_a_fall(env, phys, nominal):
     assert float(out["energy_J"]) > 0
 
 
-def test_diverged_walker_gets_finite_worst_cost(env, phys, nominal):
+def test_diverged_walker_gets_finite_worst_cost(env, phys, nominal, init):
     """A state that blows up is frozen at its last finite state and costs a fall."""
-    s0 = sim.init_state(env, nominal, phys)
+    s0 = init(nominal, phys)
     d = s0.data
     s_bad = s0.replace(data=d.replace(qvel=d.qvel.at[6].set(jnp.inf)))
 
@@ -88,14 +94,16 @@ def test_diverged_walker_gets_finite_worst_cost(env, phys, nominal):
     assert np.isfinite(out["cost"]) and 199.0 <= float(out["cost"]) <= 200.0
 
 
-def test_vmap_equals_single_and_no_recompile(env, phys, nominal):
+def test_vmap_equals_single_and_no_recompile(env, phys, nominal, fast_compile):
     n = 400
     tab = params.default_table()
     rng = np.random.default_rng(0)
     z = np.clip(params.to_unit(tab.nominal, tab) + 0.02 * rng.standard_normal((3, 48)), 0, 1)
     pop = jnp.asarray(params.from_unit(z, tab), jnp.float32)
-    batched = jax.jit(jax.vmap(lambda v: sim.evaluate(env, v, phys, n)["final_com"]))
-    single = jax.jit(lambda v: sim.evaluate(env, v, phys, n)["final_com"])
+    batched = jax.jit(jax.vmap(lambda v: sim.evaluate(env, v, phys, n)["final_com"]),
+                      compiler_options=fast_compile)
+    single = jax.jit(lambda v: sim.evaluate(env, v, phys, n)["final_com"],
+                     compiler_options=fast_compile)
     b = np.asarray(batched(pop))
     for i in range(3):
         np.testing.assert_allclose(b[i], np.asarray(single(pop[i])), atol=2e-4)
@@ -119,8 +127,8 @@ def test_record_shapes(env, phys, nominal, fast_compile):
     assert stim.min() >= 0.01 - 1e-6 and stim.max() <= 1.0 + 1e-6
 
 
-def test_initial_state_places_stance_foot_on_ground(env, phys, nominal):
-    s = sim.init_state(env, nominal, phys)
+def test_initial_state_places_stance_foot_on_ground(env, phys, nominal, init):
+    s = init(nominal, phys)
     sp = env.spec
     z = np.asarray(s.data.site_xpos)[np.array(sp.center_sites)][:, :, 2]
     stance = 1  # right leg starts in stance
@@ -134,7 +142,7 @@ def test_slope_contact_ground_normal(phys, nominal):
     """On a 10 % incline the initial stance foot touches the inclined plane."""
     env = sim.make_env()
     ph = sim.default_phys(slope=0.1)
-    s = sim.init_state(env, nominal, ph)
+    s = jax.jit(lambda p, ph: sim.init_state(env, p, ph))(nominal, ph)
     from reflex_mjx import contact
 
     pc = np.asarray(s.data.site_xpos)[np.array(env.spec.center_sites)]
@@ -174,6 +182,7 @@ def test_scan_unrolling_changes_nothing(walk_2s):
                                    rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_fused_pipeline_matches_mjx_reference(walk_2s):
     """The fused rigid-body pipeline (reflex_mjx.rigid, the package default) and the
     reference path agree on a 2 s walk of the shipped gait.
@@ -183,7 +192,10 @@ def test_fused_pipeline_matches_mjx_reference(walk_2s):
     this gait the reference path itself moves by 5e-5 (distance) to 9e-4 (energy,
     CoT) relative between float32 and float64 (benchmarks/RESULTS.md), and the
     fused path stays within that spread of it; 5e-3 relative leaves room for other
-    CPUs' rounding and is still 5x below the 0.5 ms time-step error (2.5 %)."""
+    CPUs' rounding and is still 5x below the 0.5 ms time-step error (2.5 %).
+    Slow: the XLA compile of the fused step; the default run checks the fused
+    step per step (tests/test_rigid.py, the step kernels' scalar program) and
+    the C kernel, which runs it, against this reference walk."""
     out = {"fused": walk_2s["fused", 1], "mjx": walk_2s["mjx", 1]}
     assert not bool(out["fused"]["fell"]) and not bool(out["mjx"]["fell"])
     for k in ("distance_m", "energy_J", "cot", "final_com"):
