@@ -138,11 +138,10 @@ def test_initial_state_places_stance_foot_on_ground(env, phys, nominal, init):
     assert np.allclose(act, 0.01)
 
 
-def test_slope_contact_ground_normal(phys, nominal):
+def test_slope_contact_ground_normal(env, nominal, init):
     """On a 10 % incline the initial stance foot touches the inclined plane."""
-    env = sim.make_env()
     ph = sim.default_phys(slope=0.1)
-    s = jax.jit(lambda p, ph: sim.init_state(env, p, ph))(nominal, ph)
+    s = init(nominal, ph)
     from reflex_mjx import contact
 
     pc = np.asarray(s.data.site_xpos)[np.array(env.spec.center_sites)]
