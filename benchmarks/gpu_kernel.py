@@ -8,7 +8,11 @@ population, and whether the fall decisions agree. Walker 0 is the shipped gait
 unperturbed (its summary is printed on every kernel line).
 
 usage: python benchmarks/gpu_kernel.py --batch 64 4096 --duration 20 [--check]
-       [--block 1] [--warps 1] [--steps-per-call 2000] [--xla]
+       [--kernel triton|cuda] [--block 1] [--warps 1] [--steps-per-call 2000] [--xla]
+       [--nvcc-flags "-prec-div=false"]
+
+--kernel cuda runs reflex_mjx.cukernel (one thread per walker) instead of the
+Triton kernel (one walker per warp); its lines add the PTX compile's info.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from reflex_mjx import kernel, optimize, sim
+from reflex_mjx import cukernel, kernel, optimize, sim
 from reflex_mjx import params as params_lib
 
 
@@ -59,6 +63,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--batch", type=int, nargs="+", default=[64])
     ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--kernel", choices=("triton", "cuda"), default="triton")
+    ap.add_argument("--nvcc-flags", dest="nvcc_flags", default="",
+                    help="options for nvcc / NVRTC (--kernel cuda)")
     ap.add_argument("--block", type=int, default=1)
     ap.add_argument("--warps", type=int, default=1)
     ap.add_argument("--steps-per-call", type=int, default=2000)
@@ -88,17 +95,23 @@ def main() -> int:
 
     for b in a.batch:
         pop = population(b, a.spread)
-        row = dict(batch=b, duration_s=a.duration, dt=env.cfg.dt, block=a.block,
+        row = dict(batch=b, duration_s=a.duration, dt=env.cfg.dt, kernel=a.kernel,
+                   block=a.block, nvcc_flags=a.nvcc_flags,
                    num_warps=a.warps, steps_per_call=a.steps_per_call,
                    hoist_params=a.hoist,
                    device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))
         if a.xla_only:
             time_xla(pop, row)
             continue
-        ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
-                                         a.warps, hoist_params=a.hoist)
+        info: dict = {}
+        if a.kernel == "cuda":
+            ev = cukernel.make_population_eval(env, phys, n_steps, a.warps, info=info,
+                                               flags=tuple(a.nvcc_flags.split()))
+        else:
+            ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
+                                             a.warps, hoist_params=a.hoist)
         out, comp, run, times = timed(ev, pop, a.repeats, "kernel")
-        res = dict(row, path="kernel", compile_s=comp, run_s=run, run_s_all=times,
+        res = dict(row, path="kernel", compile_s=comp, run_s=run, run_s_all=times, info=info,
                    us_per_step=run / n_steps * 1e6, steps_per_s=b * n_steps / run,
                    realtime_factor=b * a.duration / run,
                    finite=bool(np.all(np.isfinite(np.asarray(out["cost"])))),

@@ -108,9 +108,7 @@ def run_config(batch: int, duration: float, dt: float, repeats: int = 3, unroll:
         "device": f"{devs[0].platform}:{devs[0].device_kind}",
         "n_devices": nd,
         "unroll": unroll,
-        "step_kernel": (("triton" if jax.default_backend() == "gpu" else "c")
-                        if optimize.use_step_kernel(env, step_kernel, -(-batch // nd))
-                        else "off"),
+        "step_kernel": optimize.step_kernel_kind(env, step_kernel, -(-batch // nd)) or "off",
         "options": dict(options or {}),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "finite": bool(np.all(np.isfinite(np.asarray(out["cost"])))),

@@ -667,14 +667,11 @@ def make_advance(env, n_steps: int, threads: int | None = None, math: str = "pol
 
     def plan_for(pv, phys, s):
         """The step plan; its C source is emitted and its compile started once."""
+        plan, src = kernel.emit_once(built, env, lambda p: emit_source(p, math), pv, phys, s,
+                                     info)
         if "future" not in built:
-            t = time.perf_counter()
-            plan = kernel.StepPlan.for_batch(env, pv, phys, s)
-            src, n_ops = emit_source(plan, math)
-            if info is not None:
-                info.update(n_ops=n_ops, lower_s=time.perf_counter() - t)
-            built.update(plan=plan, future=build_async(src, flags, cache=cache))
-        return built["plan"]
+            built["future"] = build_async(src, flags, cache=cache)
+        return plan
 
     def library():
         lib, binfo = built["future"].result()

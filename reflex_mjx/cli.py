@@ -18,6 +18,13 @@ class UserError(Exception):
     """An input problem reported as one line."""
 
 
+
+_STEP_KERNELS = ("auto", "on", "off", "c", "cuda", "triton")  # optimize.STEP_KERNEL_MODES
+_STEP_KERNEL_HELP = ("evaluate with a step kernel: c (CPU), cuda or triton (GPU), on, off, "
+                     "or auto (default: with the fused pipeline, the C kernel on CPUs where a "
+                     "C compiler is found; on CUDA GPUs the CUDA kernel where nvcc or NVRTC "
+                     "is found, else the Triton kernel for at most 128 walkers per device)")
+
 def _positive(name):
     def conv(s):
         try:
@@ -325,10 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check-dt", dest="check_dt", type=_positive("check-dt"), nargs="+",
                    metavar="DT", help="also simulate every individual at these time steps "
                    "[s]; the cost is the worst over all rollouts (e.g. 0.00025)")
-    p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
-                   help="evaluate with the step kernel (default auto: with the fused "
-                   "pipeline, on GPUs for at most 128 walkers per device, on CPUs where "
-                   "a C compiler is found)")
+    p.add_argument("--step-kernel", dest="step_kernel", choices=_STEP_KERNELS,
+                   help=_STEP_KERNEL_HELP)
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')
@@ -351,10 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time a MuJoCo C rollout of the same MJCF")
     p.add_argument("--unroll", type=_pos_int("unroll"), default=None,
                    help="scan unroll factor (default: the optimizer's, 1)")
-    p.add_argument("--step-kernel", dest="step_kernel", choices=("auto", "on", "off"),
-                   default="auto", help="evaluate with the step kernel (default auto: "
-                   "with the fused pipeline, on GPUs for at most 128 walkers per device, "
-                   "on CPUs where a C compiler is found)")
+    p.add_argument("--step-kernel", dest="step_kernel", choices=_STEP_KERNELS,
+                   default="auto", help=_STEP_KERNEL_HELP)
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help="model option, e.g. pipeline=mjx (the reference pipeline)")
     p.set_defaults(fn=cmd_bench)

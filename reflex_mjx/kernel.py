@@ -36,6 +36,7 @@ it too, but compiles for minutes.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -425,6 +426,20 @@ def check_rollout_args(env, n_steps: int) -> None:
     if n_steps < 1:
         raise ValueError(f"n_steps must be positive, got {n_steps}")
     check_fused(env)
+
+
+def emit_once(built: dict, env, emit, pvecs, phys, s, info: dict | None = None):
+    """The step plan of a batch and the source ``emit(plan) -> (source, n_ops)``
+    written from it, made on the first call and kept in ``built`` (keys "plan"
+    and "source"); ``info`` gets ``n_ops`` and ``lower_s``."""
+    if "plan" not in built:
+        t = time.perf_counter()
+        plan = StepPlan.for_batch(env, pvecs, phys, s)
+        src, n_ops = emit(plan)
+        if info is not None:
+            info.update(n_ops=n_ops, lower_s=time.perf_counter() - t)
+        built.update(plan=plan, source=src)
+    return built["plan"], built["source"]
 
 
 class StepPlan:

@@ -84,11 +84,10 @@ class OptimizeConfig:
         (benchmarks/RESULTS.md, time step).
       unroll: ``lax.scan`` unroll factor of the rollout (None =
         :func:`default_unroll`).
-      step_kernel: "auto" (default: with the fused pipeline, on GPUs for at
-        most ``STEP_KERNEL_AUTO_MAX_BATCH`` walkers per device, on CPUs where a
-        C compiler is found), "on" or "off": evaluate the population with the
-        step kernel (:mod:`reflex_mjx.kernel` on GPUs, :mod:`reflex_mjx.ckernel`
-        on CPUs).
+      step_kernel: how the population is evaluated (:func:`step_kernel_kind`):
+        "auto" (default), "on", "off" (the XLA step), or a kernel by name: "c"
+        (:mod:`reflex_mjx.ckernel`, CPUs), "cuda" (:mod:`reflex_mjx.cukernel`)
+        or "triton" (:mod:`reflex_mjx.kernel`) on GPUs.
     """
 
     popsize: int = 32
@@ -195,7 +194,10 @@ def worst_of(evals):
     return evaluate
 
 
-STEP_KERNEL_MODES = ("auto", "on", "off")
+STEP_KERNEL_MODES = ("auto", "on", "off", "c", "cuda", "triton")
+# which kernel "auto" and "on" take on GPUs: "triton" until the CUDA kernel
+# (reflex_mjx.cukernel, step_kernel="cuda") has been measured on a GPU
+GPU_STEP_KERNEL = "triton"
 
 
 def check_step_kernel_mode(mode: str) -> None:
@@ -210,27 +212,45 @@ def check_step_kernel_mode(mode: str) -> None:
 STEP_KERNEL_AUTO_MAX_BATCH = 128
 
 
-def use_step_kernel(env: sim.Env, mode: str = "auto", batch: int | None = None) -> bool:
-    """Whether a population is evaluated with a step kernel: "on", "off", or
-    "auto" = with the fused pipeline, on GPUs for at most
-    :data:`STEP_KERNEL_AUTO_MAX_BATCH` walkers per device (``batch``; None = a
-    small population; :mod:`reflex_mjx.kernel`), on CPUs where a C compiler is
-    found (:mod:`reflex_mjx.ckernel`)."""
+def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None) -> str | None:
+    """Which step kernel evaluates a population of ``batch`` walkers per device
+    (None = a small population): "c" (:mod:`reflex_mjx.ckernel`, CPUs), "cuda"
+    (:mod:`reflex_mjx.cukernel`, CUDA GPUs with nvcc or NVRTC), "triton"
+    (:mod:`reflex_mjx.kernel`, other GPUs), or None for the vmapped XLA step.
+
+    "c", "cuda" and "triton" name the kernel; "on" and "off" force the choice;
+    "auto" takes a kernel with the fused pipeline only: on CPUs the C kernel
+    where a C compiler is found and x64 is off (it is float32 code); on GPUs
+    :data:`GPU_STEP_KERNEL` where the CUDA kernel can be built, else the Triton
+    kernel for at most :data:`STEP_KERNEL_AUTO_MAX_BATCH` walkers."""
     check_step_kernel_mode(mode)
-    if mode == "on" and env.cfg.pipeline != "fused":
-        raise ValueError("step_kernel='on' needs pipeline='fused', got "
+    if mode not in ("auto", "off") and env.cfg.pipeline != "fused":
+        raise ValueError(f"step_kernel={mode!r} needs pipeline='fused', got "
                          f"{env.cfg.pipeline!r}")
-    if mode != "auto":
-        return mode == "on"
-    if env.cfg.pipeline != "fused":
-        return False
-    if jax.default_backend() == "gpu":
-        return batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
+    if mode in ("c", "cuda", "triton"):
+        return mode
+    if mode == "off" or env.cfg.pipeline != "fused":
+        return None
+    backend = jax.default_backend()
+    if backend == "gpu":
+        from reflex_mjx import cukernel
+
+        if GPU_STEP_KERNEL == "cuda" and cukernel.available():
+            return "cuda"
+        small = batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
+        return "triton" if mode == "on" or small else None
     from reflex_mjx import ckernel
 
-    # the C kernel is float32 code: float64 checks (jax_enable_x64) keep XLA
-    return (jax.default_backend() == "cpu" and not jax.config.read("jax_enable_x64")
-            and ckernel.available())
+    if mode == "on":
+        return "c"
+    ok = backend == "cpu" and not jax.config.read("jax_enable_x64") and ckernel.available()
+    return "c" if ok else None
+
+
+def use_step_kernel(env: sim.Env, mode: str = "auto", batch: int | None = None) -> bool:
+    """Whether a population is evaluated with a step kernel
+    (:func:`step_kernel_kind` is not None)."""
+    return step_kernel_kind(env, mode, batch) is not None
 
 
 def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
@@ -266,23 +286,24 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         out = sim.evaluate(env, pv, phys, n_steps, unroll=unroll)
         return {k: out[k] for k in keys}
 
-    check_step_kernel_mode(step_kernel)
-    if step_kernel != "off" and jax.default_backend() == "cpu":
-        if use_step_kernel(env, step_kernel):
-            from reflex_mjx import ckernel
+    if step_kernel_kind(env, step_kernel) == "c":
+        from reflex_mjx import ckernel
 
-            # one call for the whole population: the C kernel's threads share
-            # the cores that host devices would split
-            return ckernel.make_population_eval(env, phys, n_steps, keys=keys)
-    elif step_kernel != "off":
-        from reflex_mjx import kernel
+        # one call for the whole population: the C kernel's threads share
+        # the cores that host devices would split
+        return ckernel.make_population_eval(env, phys, n_steps, keys=keys)
 
-        eval_kernel = kernel.make_population_eval(env, phys, n_steps, keys=keys)
+    def kernel_eval(kind: str):
+        from reflex_mjx import cukernel, kernel
+
+        mod = {"cuda": cukernel, "triton": kernel}[kind]
+        return mod.make_population_eval(env, phys, n_steps, keys=keys)
 
     def eval_local(pop):
         b = pop.shape[0]
-        if use_step_kernel(env, step_kernel, b):
-            return eval_kernel(pop)
+        kind = step_kernel_kind(env, step_kernel, b)
+        if kind is not None:
+            return kernel_eval(kind)(pop)
         if chunk is not None and b > chunk:
             return jax.lax.map(eval_one, pop, batch_size=chunk)
         return jax.vmap(eval_one)(pop)

@@ -127,5 +127,15 @@ def test_step_kernel_modes(fused):
     assert not optimize.use_step_kernel(lean, "auto")
     with pytest.raises(ValueError, match="pipeline='fused'"):
         optimize.use_step_kernel(lean, "on")
+    # a kernel named is the kernel taken; the CLI offers the same modes
+    for kind in ("c", "cuda", "triton"):
+        assert optimize.step_kernel_kind(env, kind, 4096) == kind
+        with pytest.raises(ValueError, match="pipeline='fused'"):
+            optimize.step_kernel_kind(lean, kind)
+    if not gpu:
+        assert optimize.step_kernel_kind(env, "auto") == ("c" if ckernel.available() else None)
+    from reflex_mjx import cli
+
+    assert cli._STEP_KERNELS == optimize.STEP_KERNEL_MODES
     with pytest.raises(ValueError, match="step_kernel"):
         optimize.OptimizeConfig(step_kernel="fast").validate()

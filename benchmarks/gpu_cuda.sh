@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# On one GPU: the CUDA step kernel (reflex_mjx.cukernel, one thread per walker)
+# against the Triton kernel and the XLA step, in one device call. JSON lines in
+# OUT/cuda.jsonl; ptxas' register and spill report in OUT/ptxas.txt.
+# usage: bash benchmarks/gpu_cuda.sh OUT
+set -u
+out=$1
+mkdir -p "$out"
+source benchmarks/gpu_setup.sh
+export PYTHONUNBUFFERED=1
+echo "nvcc: $(nvcc --version 2>&1 | tail -1)" >&2
+python3 -c "from reflex_mjx import cukernel; print('cukernel.available', cukernel.available(), cukernel.compiler())"
+# the generated source, and what ptxas makes of it (in the background)
+python3 - "$out/walker.cu" <<'PY' 2>/dev/null
+import sys, jax, jax.numpy as jnp
+from reflex_mjx import cukernel, kernel, params, sim
+env = sim.make_env(sim.SimConfig(pipeline="fused"))
+phys = sim.default_phys()
+x = jnp.asarray(params.load("assets/params/walk_1p3.toml")[None], jnp.float32)
+s = jax.vmap(sim.init_state, (None, 0, None))(env, x, phys)
+open(sys.argv[1], "w").write(cukernel.emit_source(kernel.StepPlan.for_batch(env, x, phys, s))[0])
+PY
+( ( time nvcc -cubin -arch=sm_90 -Xptxas -v "$out/walker.cu" -o /tmp/walker.cubin ) > "$out/ptxas.txt" 2>&1
+  cuobjdump --dump-sass /tmp/walker.cubin 2>/dev/null | grep -cE '^ +/\*[0-9a-f]{4}\*/' >> "$out/ptxas.txt" ) &
+k() { timeout "$1" python3 benchmarks/gpu_kernel.py "${@:2}" 2>&1 | grep -E '^\{|Error|error' | tee -a "$out/cuda.jsonl"; }
+k 170 --kernel cuda --batch 64 --duration 2 --repeats 5 --check
+k 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
+wait
+cat "$out/ptxas.txt" | grep -E "registers|spill|real|^[0-9]+$" >&2
+rm -f "$out/walker.cu"

@@ -1,0 +1,488 @@
+"""The walker's step as a CUDA kernel: one GPU thread per walker.
+
+The Triton step kernel (:mod:`reflex_mjx.kernel`) runs one walker per warp:
+its 32 lanes compute the same scalars, so a population of 64 keeps 64 warps
+busy on one dependent pass each through the step. This module writes the same
+scalar program (:class:`reflex_mjx.kernel.Scalarizer` on the jaxpr of
+:func:`reflex_mjx.sim.step_core`, the statements of
+:class:`reflex_mjx.ckernel.StepSource`) as a CUDA C kernel in which every
+thread advances its own walker: state and parameters in registers, the delay
+lines in global memory laid out (slot, value, walker) so that a warp's loads
+and stores are coalesced. The source is compiled to PTX with ``nvcc`` (or NVRTC
+where only the CUDA runtime libraries are installed), cached on disk by its
+hash, and launched inside the jitted computation through jaxlib's kernel-call
+custom call (the one that Pallas' Triton backend uses), so a rollout is one
+kernel launch with no host round trip.
+
+Everything is float32 with IEEE division and square roots and CUDA's accurate
+``sinf``/``cosf``/``expf``/``logf``; max and min propagate NaN as XLA's do, so a
+diverging walker is still caught. Like the other step kernels it is
+forward-only and carries only the state that the step reads.
+
+The same source compiles as C for the host (:func:`host_build`): the checks on
+machines without a GPU run the kernel body there, thread by thread.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import functools
+import glob
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+import jax
+import jax.numpy as jnp
+from reflex_mjx import ckernel, kernel
+
+# CUDA C forms of the operations whose vector-C forms differ (booleans stay
+# masks of 0 / -1, as in the vector code)
+_PRELUDE = r"""
+#ifdef __CUDACC__
+#define DEV static __device__ __forceinline__
+#define __builtin_nanf(s) __int_as_float(0x7fc00000)
+#define __builtin_inff() __int_as_float(0x7f800000)
+#ifdef __CUDACC_RTC__
+typedef int int32_t;
+typedef long long int64_t;
+#define size_t unsigned long long
+#else
+#include <stdint.h>
+#endif
+#else  /* the same code as C on the host, one walker after the other */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#define DEV static inline
+#define __global__
+#define __launch_bounds__(a, b)
+#define __restrict__ restrict
+static struct { int64_t x; } threadIdx, blockIdx, blockDim;
+static inline int32_t __float_as_int(float x) { int32_t i; memcpy(&i, &x, 4); return i; }
+static inline float __int_as_float(int32_t i) { float x; memcpy(&x, &i, 4); return x; }
+#endif
+typedef float vf;
+typedef int32_t vi;
+#define SPLATF(x) ((float)(x))
+#define SPLATI(x) ((int32_t)(x))
+#define MASK(x) (-(int32_t)(x))
+DEV vf ldf(const float *p) { return *p; }
+DEV vi ldi(const int32_t *p) { return *p; }
+DEV void stf(float *p, vf v) { *p = v; }
+DEV void sti(int32_t *p, vi v) { *p = v; }
+DEV vf self(vi m, vf t, vf f) { return m ? t : f; }
+DEV vi seli(vi m, vi t, vi f) { return m ? t : f; }
+/* XLA's max and min propagate NaN */
+DEV vf vmaxf(vf a, vf b) { return (a > b || a != a) ? a : b; }
+DEV vf vminf(vf a, vf b) { return (a < b || a != a) ? a : b; }
+DEV vi vmaxi(vi a, vi b) { return a > b ? a : b; }
+DEV vi vmini(vi a, vi b) { return a < b ? a : b; }
+DEV vf vabs(vf a) { return fabsf(a); }
+DEV vf vsignf(vf a) { return a > 0 ? 1.0f : (a < 0 ? -1.0f : a); }
+DEV vi vf2i(vf a) {  /* truncation; NaN -> 0, saturating, as XLA */
+  return a != a ? 0 : (int32_t)fmaxf(fminf(a, 2147483520.0f), -2147483648.0f);
+}
+DEV vf vsqrt(vf a) { return sqrtf(a); }
+DEV vf vrsqrt(vf a) { return 1.0f / sqrtf(a); }
+DEV vf vfloor(vf a) { return floorf(a); }
+DEV vf vceil(vf a) { return ceilf(a); }
+DEV vf vround(vf a) { return roundf(a); }
+DEV vf vatan2(vf a, vf b) { return atan2f(a, b); }
+DEV vf vpow(vf a, vf b) { return powf(a, b); }
+DEV vf vlog1p(vf a) { return log1pf(a); }
+DEV vf vexpm1(vf a) { return expm1f(a); }
+DEV vf vsin(vf a) { return sinf(a); }
+DEV vf vcos(vf a) { return cosf(a); }
+DEV vf vexp(vf a) { return expf(a); }
+DEV vf vlog(vf a) { return logf(a); }
+DEV vf vtanh(vf a) { return tanhf(a); }
+DEV vf vlogistic(vf a) { return 1.0f / (1.0f + expf(-a)); }
+"""
+
+_HOST_DRIVER = r"""
+#ifndef __CUDACC__
+/* every walker in turn, as the GPU's threads would */
+int walker_steps_host(const int32_t *i0p, const float *f_in, const int32_t *i_in,
+    const float *P, const float *bl_in, const float *bm_in, const float *bs_in,
+    float *f, int32_t *iv, float *bl, float *bm, float *bs, int32_t n, int64_t Bp) {
+  blockDim.x = 1;
+  threadIdx.x = 0;
+  for (int64_t b = 0; b < Bp; b++) {
+    blockIdx.x = b;
+    walker_steps(i0p, f_in, i_in, P, bl_in, bm_in, bs_in, f, iv, bl, bm, bs, n, Bp);
+  }
+  return 0;
+}
+#endif
+"""
+
+
+class CudaEmitter(ckernel.CEmitter):
+    """:class:`reflex_mjx.ckernel.CEmitter` for scalar CUDA C: comparisons give
+    masks (0 / -1) explicitly, bit casts go through ``__float_as_int``."""
+
+    CMP = "MASK({a} {op} {b})"
+    IS_FINITE = "MASK((__float_as_int({a}) & 0x7f800000) != 0x7f800000)"
+    TO_FLOAT = "((vf)({a}))"
+
+
+def emit_source(plan: kernel.StepPlan, num_warps: int = 1) -> tuple[str, int]:
+    """CUDA C source of the kernel ``walker_steps`` for a
+    :class:`reflex_mjx.kernel.StepPlan`, and the number of operations per step.
+
+    Thread ``b`` advances walker ``b`` of arrays laid out (value, walker) by
+    ``n`` steps from the step index ``i0p[0]``: float state (nf, Bp), int
+    state (ni, Bp), parameters (npar, Bp), delay lines (length, size, Bp).
+    Inputs come first and outputs after them (the outputs may alias the
+    inputs); then ``n`` and ``Bp``.
+    """
+    st = ckernel.StepSource(plan, CudaEmitter())
+    bufs = ("bl", "bm", "bs")
+    out = [_PRELUDE, f"#define TPB {32 * num_warps}"]
+    out.append("#ifdef __cplusplus\nextern \"C\"\n#endif\n"
+               "__global__ void __launch_bounds__(TPB, 1) walker_steps(\n"
+               "    const int32_t *__restrict__ i0p, const float *f_in, const int32_t *i_in,\n"
+               "    const float *__restrict__ P, const float *bl_in, const float *bm_in,\n"
+               "    const float *bs_in, float *f, int32_t *iv, float *bl, float *bm,\n"
+               "    float *bs, int32_t n, int64_t Bp) {")
+    out.append("  const int64_t b = (int64_t)blockIdx.x * blockDim.x + threadIdx.x;")
+    out.append("  if (b >= Bp) return;")
+    out.append("  const int32_t i0 = i0p[0];")
+    for j, name in enumerate(bufs):  # outputs that do not alias their inputs
+        out.append(f"  if ({name} != {name}_in)\n"
+                   f"    for (int64_t k = 0; k < {st.dlen[j] * st.dsz[j]}; k++) "
+                   f"{name}[k * Bp + b] = {name}_in[k * Bp + b];")
+    out += ["  " + ln for ln in st.body(f_in="f_in", i_in="i_in")]
+    out.append("}")
+    out.append(_HOST_DRIVER)
+    return "\n".join(out) + "\n", st.n_ops
+
+
+# ---------------------------------------------------------------------------
+# PTX: nvcc, else NVRTC
+# ---------------------------------------------------------------------------
+class CudaCompilerError(RuntimeError):
+    """No CUDA compiler (nvcc or NVRTC), or the generated source failed to compile."""
+
+
+DEFAULT_FLAGS = ()  # IEEE division and square roots, FMA contraction: nvcc's defaults
+
+
+def find_nvcc() -> str | None:
+    """nvcc: $CUDA_HOME/bin or $CUDA_PATH/bin, the PATH, /usr/local/cuda/bin."""
+    for env in ("CUDA_HOME", "CUDA_PATH"):
+        if os.environ.get(env):
+            path = Path(os.environ[env]) / "bin" / "nvcc"
+            if path.exists():
+                return str(path)
+    return shutil.which("nvcc") or (
+        "/usr/local/cuda/bin/nvcc" if os.path.exists("/usr/local/cuda/bin/nvcc") else None)
+
+
+def find_nvrtc() -> str | None:
+    """libnvrtc: the NVIDIA Python wheels (nvidia.cuda_nvrtc, nvidia.cu13, ...),
+    else the dynamic loader's search path."""
+    try:
+        import nvidia  # the namespace package of NVIDIA's CUDA wheels
+
+        for root in nvidia.__path__:
+            hits = sorted(glob.glob(os.path.join(root, "*", "lib", "libnvrtc.so*")))
+            hits = [h for h in hits if "builtins" not in h and "alt" not in h]
+            if hits:
+                return hits[0]
+    except ImportError:
+        pass
+    return ctypes.util.find_library("nvrtc")
+
+
+def _ptx_nvcc(nvcc: str, source: str, arch: str, flags) -> str:
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "walker.cu"
+        src.write_text(source)
+        out = Path(tmp) / "walker.ptx"
+        cmd = [nvcc, "-ptx", f"-arch=compute_{arch}", *flags, str(src), "-o", str(out)]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise CudaCompilerError(f"{' '.join(cmd)} failed:\n{res.stderr[-4000:]}")
+        return out.read_text()
+
+
+def _ptx_nvrtc(lib: str, source: str, arch: str, flags) -> str:
+    rtc = ctypes.CDLL(lib)
+    prog = ctypes.c_void_p()
+
+    def check(rc, what):
+        if rc != 0:
+            raise CudaCompilerError(f"NVRTC {what} failed ({rc})")
+
+    check(rtc.nvrtcCreateProgram(ctypes.byref(prog), source.encode(), b"walker.cu", 0,
+                                 None, None), "nvrtcCreateProgram")
+    opts = [f"--gpu-architecture=compute_{arch}".encode(), *(f.encode() for f in flags)]
+    arr = (ctypes.c_char_p * len(opts))(*opts)
+    rc = rtc.nvrtcCompileProgram(prog, len(opts), arr)
+    if rc != 0:
+        n = ctypes.c_size_t()
+        rtc.nvrtcGetProgramLogSize(prog, ctypes.byref(n))
+        log = ctypes.create_string_buffer(n.value)
+        rtc.nvrtcGetProgramLog(prog, log)
+        raise CudaCompilerError(f"NVRTC failed:\n{log.value.decode()[-4000:]}")
+    n = ctypes.c_size_t()
+    check(rtc.nvrtcGetPTXSize(prog, ctypes.byref(n)), "nvrtcGetPTXSize")
+    buf = ctypes.create_string_buffer(n.value)
+    check(rtc.nvrtcGetPTX(prog, buf), "nvrtcGetPTX")
+    rtc.nvrtcDestroyProgram(ctypes.byref(prog))
+    return buf.value.decode()
+
+
+def compiler() -> tuple[str, str] | None:
+    """("nvcc", path) or ("nvrtc", path) of the CUDA compiler to use, or None."""
+    nvcc = find_nvcc()
+    if nvcc:
+        return "nvcc", nvcc
+    rtc = find_nvrtc()
+    return ("nvrtc", rtc) if rtc else None
+
+
+_PTX: dict = {}
+_PTX_LOCK = threading.Lock()
+
+
+def ptx(source: str, arch: str, flags: tuple[str, ...] = DEFAULT_FLAGS,
+        cache: bool = True) -> tuple[str, dict]:
+    """PTX of ``source`` for compute capability ``arch`` ("90"), from the
+    on-disk cache where it was compiled before; and ``compile_s``, ``cached``,
+    ``compiler``."""
+    found = compiler()
+    if found is None:
+        raise CudaCompilerError("the CUDA step kernel needs nvcc ($CUDA_HOME, the PATH) or "
+                                "NVRTC (the nvidia-cuda-nvrtc wheel); step_kernel='off' "
+                                "uses the XLA step")
+    kind, path = found
+    key = hashlib.sha256("\0".join([source, arch, kind, *flags]).encode()).hexdigest()[:24]
+    d = ckernel.cache_dir().parent / "cukernel"
+    d.mkdir(parents=True, exist_ok=True)
+    file = d / f"walker_{key}.ptx"
+    with _PTX_LOCK:
+        if key in _PTX:
+            return _PTX[key], {"compile_s": 0.0, "cached": True, "compiler": kind}
+        t = time.perf_counter()
+        cached = cache and file.exists()
+        if cached:
+            text = file.read_text()
+        else:
+            text = (_ptx_nvcc if kind == "nvcc" else _ptx_nvrtc)(path, source, arch, flags)
+            tmp = file.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, file)
+        _PTX[key] = text
+        return text, {"compile_s": time.perf_counter() - t, "cached": cached, "compiler": kind}
+
+
+def available() -> bool:
+    """Whether the default backend is an NVIDIA GPU, a CUDA compiler is found
+    and jaxlib has the kernel-call custom call (jaxlib > 0.10.2)."""
+    try:
+        dev = jax.devices()[0]
+        if dev.platform != "gpu" or "nvidia" not in dev.device_kind.lower():
+            return False
+        from jax._src import lib as jlib
+        from jax._src.lib import gpu_triton
+
+        return (jlib.version > (0, 10, 2) and hasattr(gpu_triton, "TritonKernelCall")
+                and compiler() is not None)
+    except Exception:  # noqa: BLE001 - no GPU runtime at all
+        return False
+
+
+# ---------------------------------------------------------------------------
+# the host build (checks without a GPU)
+# ---------------------------------------------------------------------------
+def host_build(source: str, cc: str | None = None, flags=("-O1",)) -> ctypes.CDLL:
+    """The kernel source compiled as C for this CPU, with
+    ``walker_steps_host`` running its threads one after the other."""
+    cc = cc or ckernel.find_compiler()
+    if cc is None:
+        raise ckernel.CompilerError("no C compiler for the host build of the CUDA kernel")
+    d = ckernel.cache_dir()
+    key = hashlib.sha256("\0".join([source, cc, *flags]).encode()).hexdigest()[:24]
+    so = d / f"cuhost_{key}.so"
+    if not so.exists():
+        with tempfile.TemporaryDirectory(dir=d) as tmp:
+            src = Path(tmp) / "walker_cu.c"
+            src.write_text(source)
+            out = Path(tmp) / "walker_cu.so"
+            cmd = [cc, *flags, "-std=gnu11", "-fPIC", "-shared", str(src), "-o", str(out), "-lm"]
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            if res.returncode != 0:
+                raise ckernel.CompilerError(f"{' '.join(cmd)} failed:\n{res.stderr[-4000:]}")
+            os.replace(out, so)
+    lib = ctypes.CDLL(str(so))
+    lib.walker_steps_host.restype = ctypes.c_int
+    return lib
+
+
+def host_advance(lib: ctypes.CDLL, n: int, i0: int, f, i, P, bufs, alias: bool = True):
+    """Run the host build on numpy columns (as :meth:`StepPlan.columns` lays
+    them out); returns the new ``f, i, bufs``. ``alias``: the outputs are the
+    inputs' memory (as on the GPU); else separate arrays."""
+    f_in = np.array(f, np.float32, order="C")
+    i_in = np.array(i, np.int32, order="C")
+    P = np.ascontiguousarray(P, np.float32)
+    b_in = [np.array(b, np.float32, order="C") for b in bufs]
+    if alias:
+        f_out, i_out, b_out = f_in, i_in, b_in
+    else:
+        f_out, i_out = np.empty_like(f_in), np.empty_like(i_in)
+        b_out = [np.empty_like(b) for b in b_in]
+    i0a = np.array([i0], np.int32)
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    lib.walker_steps_host(ptr(i0a), ptr(f_in), ptr(i_in), ptr(P), *map(ptr, b_in),
+                          ptr(f_out), ptr(i_out), *map(ptr, b_out), ctypes.c_int32(n),
+                          ctypes.c_int64(f_in.shape[1]))
+    return f_out, i_out, b_out
+
+
+# ---------------------------------------------------------------------------
+# the kernel inside a jitted computation
+# ---------------------------------------------------------------------------
+# a primitive whose GPU lowering is jaxlib's kernel call (as Pallas' Triton
+# backend lowers its kernels); jaxlib has no public interface for it
+from jax._src import core as _core  # noqa: E402
+from jax._src import dispatch as _dispatch  # noqa: E402
+from jax._src.interpreters import mlir as _mlir  # noqa: E402
+
+_steps_p = jax.extend.core.Primitive("walker_cuda_steps")
+_steps_p.multiple_results = True
+_steps_p.def_impl(functools.partial(_dispatch.apply_primitive, _steps_p))
+
+
+def _abstract(i0, f, i, P, bl, bm, bs, **_):
+    return [_core.ShapedArray(x.shape, x.dtype) for x in (f, i, bl, bm, bs)]
+
+
+_steps_p.def_abstract_eval(_abstract)
+
+
+def _lowering(ctx, *args, ptx_text: str, num_warps: int, n: int, Bp: int, arch: int):
+    from jax._src import lib as jlib
+    from jax._src.lib import gpu_triton
+    from jax._src.lib.mlir import ir
+
+    if jlib.version <= (0, 10, 2):
+        raise NotImplementedError("the CUDA step kernel needs jaxlib > 0.10.2")
+    name = "walker_steps"
+    try:  # jaxlib > 0.10.2: (name, num_warps, num_ctas, shared memory, PTX, TTIR, cc)
+        kern = gpu_triton.TritonKernel(name, num_warps, 1, 0, ptx_text, "", arch)
+    except TypeError:  # earlier: (name, num_warps, shared memory, PTX, TTIR, cc, cluster)
+        kern = gpu_triton.TritonKernel(name, num_warps, 0, ptx_text, "", arch, 1, 1, 1)
+    array = [gpu_triton.create_array_parameter(0, 16) for _ in range(12)]
+    scal = [gpu_triton.create_scalar_parameter(int(n), "i32"),
+            gpu_triton.create_scalar_parameter(int(Bp), "i64")]
+    tpb = 32 * num_warps
+    call = gpu_triton.TritonKernelCall(kern, -(-Bp // tpb), 1, 1, array + scal)
+    opaque = zlib.compress(call.to_proto(name, b""))
+    result_types = [_mlir.aval_to_ir_type(a) for a in ctx.avals_out]
+    return _mlir.custom_call(
+        call_target_name="triton_kernel_call_ffi",
+        result_types=result_types,
+        operands=list(args),
+        backend_config=dict(name=ir.StringAttr.get(name), opaque=ir.StringAttr.get(opaque)),
+        operand_output_aliases={1: 0, 2: 1, 4: 2, 5: 3, 6: 4},
+    ).results
+
+
+_mlir.register_lowering(_steps_p, _lowering, platform="cuda")
+
+
+def _arch() -> str:
+    cc = str(jax.devices()[0].compute_capability)
+    return cc.replace(".", "")
+
+
+def make_advance(env, n_steps: int, num_warps: int = 1, flags: tuple[str, ...] = DEFAULT_FLAGS,
+                 cache: bool = True, info: dict | None = None):
+    """Function (pvecs (B, 48), phys, s) -> the batched state ``s`` advanced by
+    ``n_steps`` steps through the CUDA step kernel, in one launch (all walkers
+    at the same step index ``s.i``). Only the state that the step reads is
+    advanced: derived ``mjx.Data`` arrays keep their values.
+
+    Args:
+      env: a :class:`reflex_mjx.sim.Env` with ``pipeline="fused"``.
+      n_steps: number of steps (static).
+      num_warps: warps per thread block (32 walkers each). 1, the default,
+        spreads a population over as many multiprocessors as it fills warps.
+      flags: nvcc / NVRTC options.
+      cache: reuse PTX compiled earlier from the same source.
+      info: if given, filled with ``n_ops``, ``lower_s``, ``compile_s``,
+        ``cached`` and ``compiler`` when the function is traced.
+
+    Not jitted; the kernel is a custom call of the jitted computation.
+    """
+    kernel.check_rollout_args(env, n_steps)
+    if jax.default_backend() != "gpu":
+        raise ValueError("the CUDA step kernel runs on CUDA GPUs (the default backend is "
+                         f"{jax.default_backend()!r}); step_kernel='c' on CPUs")
+    if num_warps < 1 or num_warps > 32:
+        raise ValueError(f"num_warps must be in 1..32, got {num_warps}")
+    built: dict = {}
+
+    def plan_for(pv, phys, s):
+        plan, src = kernel.emit_once(built, env, lambda p: emit_source(p, num_warps), pv, phys,
+                                     s, info)
+        if "ptx" not in built:
+            built["ptx"], pinfo = ptx(src, _arch(), tuple(flags), cache)
+            if info is not None:
+                info.update(pinfo)
+        return plan
+
+    def advance(pvecs, phys, s):
+        B = pvecs.shape[0]
+        plan = plan_for(pvecs, phys, s)
+        Bp = -(-B // 32) * 32
+        f, i, P, bufs = plan.columns(s, pvecs, phys, Bp)
+        i0 = jnp.reshape(s.i[0].astype(jnp.int32), (1,))
+        f, i, *bufs = _steps_p.bind(i0, f, i, P, *bufs, ptx_text=built["ptx"],
+                                    num_warps=num_warps, n=n_steps, Bp=Bp,
+                                    arch=int(_arch()))
+        return plan.from_columns(s, f, i, bufs, n_steps)
+
+    return advance
+
+
+def make_rollout(env, n_steps: int, **kw):
+    """Batched rollout through the CUDA step kernel: function (pvecs (B, 48),
+    phys) -> batched SimState after ``n_steps`` from
+    :func:`reflex_mjx.sim.init_state` (keywords as :func:`make_advance`).
+    Not jitted."""
+    from reflex_mjx import sim
+
+    advance = make_advance(env, n_steps, **kw)
+
+    def run(pvecs, phys):
+        s0 = jax.vmap(sim.init_state, (None, 0, None))(env, pvecs, phys)
+        return advance(pvecs, phys, s0)
+
+    return run
+
+
+def make_population_eval(env, phys, n_steps: int, num_warps: int = 1, keys=None,
+                         info: dict | None = None, flags: tuple[str, ...] = DEFAULT_FLAGS):
+    """Function (P, 48) values -> dict of (P,) summaries (:func:`sim.summarize`)
+    computed with the CUDA step kernel. Not jitted."""
+    run = make_rollout(env, n_steps, num_warps=num_warps, flags=flags, info=info)
+    return kernel.summarized(env, phys, n_steps, run, keys)
+
+
+__all__ = ["CudaCompilerError", "CudaEmitter", "available", "compiler", "emit_source",
+           "host_advance", "host_build", "make_advance", "make_population_eval",
+           "make_rollout", "ptx"]

@@ -1,0 +1,74 @@
+"""The CUDA step kernel (reflex_mjx.cukernel). Without a GPU its source is
+compiled as C for the host and run thread by thread: the same statements that
+the GPU runs, checked against the XLA step."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reflex_mjx import ckernel, cukernel, kernel, sim
+
+pytestmark = pytest.mark.skipif(not ckernel.available(), reason="no C compiler")
+
+
+@pytest.fixture(scope="module")
+def host(fused, perturbed):
+    """The plan of the perturbed walkers, the CUDA source's host build and the
+    walkers' columns (padded to a warp of 32)."""
+    env, phys = fused
+    pv, s, _ = perturbed
+    plan = kernel.StepPlan.for_batch(env, pv, phys, s)
+    src, n_ops = cukernel.emit_source(plan)
+    assert n_ops > 10_000 and "__global__ void __launch_bounds__(TPB, 1) walker_steps" in src
+    lib = cukernel.host_build(src, flags=("-O0",))
+    f, i, P, bufs = plan.columns(s, pv, phys, 32)
+    cols = (np.asarray(f), np.asarray(i), np.asarray(P), [np.asarray(b) for b in bufs])
+    return plan, lib, cols
+
+
+def _state(plan, s, out, n):
+    f, i, bufs = out
+    return plan.from_columns(s, jnp.asarray(f), jnp.asarray(i), [jnp.asarray(b) for b in bufs],
+                             n)
+
+
+def test_cuda_source_step_matches_xla_step(host, perturbed, assert_next_state_close):
+    """One step of the kernel's statements (CUDA C, here compiled for the host)
+    equals the XLA step to float32 rounding, for walkers with both feet in
+    contact, random velocities and active muscles."""
+    plan, lib, (f, i, P, bufs) = host
+    pv, s, ref = perturbed
+    got = _state(plan, s, cukernel.host_advance(lib, 1, int(s.i[0]), f, i, P, bufs), 1)
+    assert_next_state_close(got, ref)
+
+
+def test_cuda_source_steps_in_one_launch_equal_single_launches(host, perturbed):
+    """Three steps in one launch equal three launches of one step bit for bit
+    (the delay lines' slots follow the step index), whether the outputs alias
+    the inputs, as on the GPU, or not (the kernel then copies the delay lines)."""
+    plan, lib, (f, i, P, bufs) = host
+    _, s, _ = perturbed
+    i0 = int(s.i[0])
+    three = cukernel.host_advance(lib, 3, i0, f, i, P, bufs, alias=False)
+    one = (f, i, bufs)
+    for k in range(3):
+        one = cukernel.host_advance(lib, 1, i0 + k, one[0], one[1], P, one[2])
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(three), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # the padding walkers (copies of the last) advance like it
+    np.testing.assert_array_equal(three[0][:, 2], three[0][:, 31])
+
+
+def test_cuda_kernel_needs_a_gpu_and_a_compiler(fused, monkeypatch):
+    env, phys = fused
+    assert not cukernel.available()  # the CPU backend
+    with pytest.raises(ValueError, match="CUDA GPUs"):
+        cukernel.make_advance(env, 10)
+    with pytest.raises(ValueError, match="n_steps"):
+        cukernel.make_advance(env, 0)
+    with pytest.raises(ValueError, match="fused"):
+        cukernel.make_advance(sim.make_env(sim.SimConfig(pipeline="lean")), 10)
+    monkeypatch.setattr(cukernel, "compiler", lambda: None)
+    with pytest.raises(cukernel.CudaCompilerError, match="nvcc"):
+        cukernel.ptx("extern \"C\" __global__ void walker_steps() {}", "90")
