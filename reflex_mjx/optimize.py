@@ -216,7 +216,7 @@ def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None)
     """Which step kernel evaluates a population of ``batch`` walkers per device
     (None = a small population): "c" (:mod:`reflex_mjx.ckernel`, CPUs), "cuda"
     (:mod:`reflex_mjx.cukernel`, CUDA GPUs with nvcc or NVRTC), "triton"
-    (:mod:`reflex_mjx.kernel`, other GPUs), or None for the vmapped XLA step.
+    (:mod:`reflex_mjx.kernel`, GPUs), or None for the vmapped XLA step.
 
     "c", "cuda" and "triton" name the kernel; "on" and "off" force the choice;
     "auto" takes a kernel with the fused pipeline only: on CPUs the C kernel
@@ -293,11 +293,15 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         # the cores that host devices would split
         return ckernel.make_population_eval(env, phys, n_steps, keys=keys)
 
-    def kernel_eval(kind: str):
-        from reflex_mjx import cukernel, kernel
+    kernel_evals: dict = {}  # one per GPU kernel: its step plan is made once
 
-        mod = {"cuda": cukernel, "triton": kernel}[kind]
-        return mod.make_population_eval(env, phys, n_steps, keys=keys)
+    def kernel_eval(kind: str):
+        if kind not in kernel_evals:
+            from reflex_mjx import cukernel, kernel
+
+            mod = {"cuda": cukernel, "triton": kernel}[kind]
+            kernel_evals[kind] = mod.make_population_eval(env, phys, n_steps, keys=keys)
+        return kernel_evals[kind]
 
     def eval_local(pop):
         b = pop.shape[0]
