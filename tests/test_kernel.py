@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from jax import lax
 
-from reflex_mjx import kernel, sim
+from reflex_mjx import kernel, optimize, sim
 from reflex_mjx import params as params_lib
 
 
@@ -104,11 +104,13 @@ def test_kernel_lowers_to_one_triton_call(fused):
     txt = jax.jit(ev).trace(pop).lower(lowering_platforms=("cuda",)).as_text()
     assert txt.count("xla.gpu.triton") == 1
     assert "walker_steps" in txt
+    # the optimizer's evaluation with the kernel named takes the same path
+    ev = optimize.make_population_eval(env, phys, 400, step_kernel="triton")
+    txt = jax.jit(ev).trace(pop).lower(lowering_platforms=("cuda",)).as_text()
+    assert txt.count("xla.gpu.triton") == 1
 
 
 def test_step_kernel_modes(fused):
-    from reflex_mjx import optimize
-
     env, _ = fused
     assert not optimize.use_step_kernel(env, "off")
     assert optimize.use_step_kernel(env, "on")
