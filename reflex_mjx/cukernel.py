@@ -317,15 +317,7 @@ def host_build(source: str, cc: str | None = None, flags=("-O1",)) -> ctypes.CDL
     key = hashlib.sha256("\0".join([source, cc, *flags]).encode()).hexdigest()[:24]
     so = d / f"cuhost_{key}.so"
     if not so.exists():
-        with tempfile.TemporaryDirectory(dir=d) as tmp:
-            src = Path(tmp) / "walker_cu.c"
-            src.write_text(source)
-            out = Path(tmp) / "walker_cu.so"
-            cmd = [cc, *flags, "-std=gnu11", "-fPIC", "-shared", str(src), "-o", str(out), "-lm"]
-            res = subprocess.run(cmd, capture_output=True, text=True)
-            if res.returncode != 0:
-                raise ckernel.CompilerError(f"{' '.join(cmd)} failed:\n{res.stderr[-4000:]}")
-            os.replace(out, so)
+        ckernel._compile(source, tuple(flags), cc, so)
     lib = ctypes.CDLL(str(so))
     lib.walker_steps_host.restype = ctypes.c_int
     return lib
