@@ -22,9 +22,15 @@ open(sys.argv[1], "w").write(cukernel.emit_source(kernel.StepPlan.for_batch(env,
 PY
 ( ( time nvcc -cubin -arch=sm_90 -Xptxas -v "$out/walker.cu" -o /tmp/walker.cubin ) > "$out/ptxas.txt" 2>&1
   cuobjdump --dump-sass /tmp/walker.cubin 2>/dev/null | grep -cE '^ +/\*[0-9a-f]{4}\*/' >> "$out/ptxas.txt" ) &
-k() { timeout "$1" python3 benchmarks/gpu_kernel.py "${@:2}" 2>&1 | grep -E '^\{|Error|error' | tee -a "$out/cuda.jsonl"; }
-k 170 --kernel cuda --batch 64 --duration 2 --repeats 5 --check
-k 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
+# each run's whole output in OUT/NAME.log; its JSON lines also in OUT/cuda.jsonl
+k() { name=$1; t=$2; shift 2
+  timeout "$t" python3 benchmarks/gpu_kernel.py "$@" > "$out/$name.log" 2>&1; rc=$?
+  grep -E '^\{' "$out/$name.log" | tee -a "$out/cuda.jsonl"
+  [ $rc = 0 ] || { echo "$name: exit $rc" >&2; grep -vE '^\{' "$out/$name.log" | tail -25 >&2; }; }
+k cuda64 170 --kernel cuda --batch 64 --duration 2 --repeats 5 --check
+k sweep 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
+# the Triton kernel on the same machine, for the ratio
+k triton64 150 --kernel triton --batch 64 --duration 2 --repeats 5
 wait
 cat "$out/ptxas.txt" | grep -E "registers|spill|real|^[0-9]+$" >&2
 rm -f "$out/walker.cu"

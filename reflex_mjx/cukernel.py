@@ -119,7 +119,7 @@ int walker_steps_host(const int32_t *i0p, const float *f_in, const int32_t *i_in
   threadIdx.x = 0;
   for (int64_t b = 0; b < Bp; b++) {
     blockIdx.x = b;
-    walker_steps(i0p, f_in, i_in, P, bl_in, bm_in, bs_in, f, iv, bl, bm, bs, n, Bp);
+    walker_steps(i0p, f_in, i_in, P, bl_in, bm_in, bs_in, f, iv, bl, bm, bs, n, Bp, 0, 0);
   }
   return 0;
 }
@@ -144,7 +144,9 @@ def emit_source(plan: kernel.StepPlan, num_warps: int = 1) -> tuple[str, int]:
     ``n`` steps from the step index ``i0p[0]``: float state (nf, Bp), int
     state (ni, Bp), parameters (npar, Bp), delay lines (length, size, Bp).
     Inputs come first and outputs after them (the outputs may alias the
-    inputs); then ``n`` and ``Bp``.
+    inputs); then ``n`` and ``Bp``; then two pointers it does not use, the
+    global and profiling scratch buffers that jaxlib's launcher appends to
+    every kernel's arguments (as Triton's kernels declare them).
     """
     st = ckernel.StepSource(plan, CudaEmitter())
     bufs = ("bl", "bm", "bs")
@@ -154,7 +156,8 @@ def emit_source(plan: kernel.StepPlan, num_warps: int = 1) -> tuple[str, int]:
                "    const int32_t *__restrict__ i0p, const float *f_in, const int32_t *i_in,\n"
                "    const float *__restrict__ P, const float *bl_in, const float *bm_in,\n"
                "    const float *bs_in, float *f, int32_t *iv, float *bl, float *bm,\n"
-               "    float *bs, int32_t n, int64_t Bp) {")
+               "    float *bs, int32_t n, int64_t Bp,\n"
+               "    const void *scratch_, const void *profile_) {")
     out.append("  const int64_t b = (int64_t)blockIdx.x * blockDim.x + threadIdx.x;")
     out.append("  if (b >= Bp) return;")
     out.append("  const int32_t i0 = i0p[0];")
@@ -382,15 +385,11 @@ def _lowering(ctx, *args, ptx_text: str, num_warps: int, n: int, Bp: int, arch: 
             gpu_triton.create_scalar_parameter(int(Bp), "i64")]
     tpb = 32 * num_warps
     call = gpu_triton.TritonKernelCall(kern, -(-Bp // tpb), 1, 1, array + scal)
-    opaque = zlib.compress(call.to_proto(name, b""))
-    result_types = [_mlir.aval_to_ir_type(a) for a in ctx.avals_out]
-    return _mlir.custom_call(
-        call_target_name="triton_kernel_call_ffi",
-        result_types=result_types,
-        operands=list(args),
-        backend_config=dict(name=ir.StringAttr.get(name), opaque=ir.StringAttr.get(opaque)),
-        operand_output_aliases={1: 0, 2: 1, 4: 2, 5: 3, 6: 4},
-    ).results
+    # the typed-FFI handler reads only the attribute ``opaque`` (and keys its
+    # cache of loaded kernels by it)
+    rule = jax.ffi.ffi_lowering("triton_kernel_call_ffi", api_version=4,
+                                operand_output_aliases={1: 0, 2: 1, 4: 2, 5: 3, 6: 4})
+    return rule(ctx, *args, opaque=zlib.compress(call.to_proto(name, b"")))
 
 
 _mlir.register_lowering(_steps_p, _lowering, platform="cuda")
