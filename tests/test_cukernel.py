@@ -72,3 +72,52 @@ def test_cuda_kernel_needs_a_gpu_and_a_compiler(fused, monkeypatch):
     monkeypatch.setattr(cukernel, "compiler", lambda: None)
     with pytest.raises(cukernel.CudaCompilerError, match="nvcc"):
         cukernel.ptx("extern \"C\" __global__ void walker_steps() {}", "90")
+
+
+def _has_kernel_call() -> bool:
+    try:
+        from jax._src import lib as jlib
+        from jax._src.lib import gpu_triton
+
+        return jlib.version > (0, 10, 2) and hasattr(gpu_triton, "TritonKernelCall")
+    except Exception:  # noqa: BLE001 - no CUDA plugin
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (_has_kernel_call() and cukernel.compiler()),
+                    reason="needs jaxlib > 0.10.2 with its CUDA plugin and nvcc or NVRTC")
+def test_cuda_evaluation_lowers_to_one_kernel_call(fused, monkeypatch):
+    """Lowered for CUDA (no GPU needed), a population's evaluation holds the
+    whole rollout as one typed-FFI kernel call whose state outputs alias its
+    inputs."""
+    env, phys = fused
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(cukernel, "_arch", lambda: "90")
+    from reflex_mjx import params
+
+    x = params.load(params.ASSETS / "params" / "walk_1p3.toml")
+    x = jnp.asarray(np.repeat(np.asarray(x)[None], 40, 0), jnp.float32)
+    info: dict = {}
+    ev = cukernel.make_population_eval(env, phys, 20, info=info)
+    module = jax.jit(ev).trace(x).lower(lowering_platforms=("cuda",)).compiler_ir("stablehlo")
+    calls = []
+
+    def walk(op):
+        for region in op.regions:
+            for block in region.blocks:
+                for o in block.operations:
+                    if o.operation.name == "stablehlo.custom_call":
+                        calls.append({a.name: a.attr for a in
+                                      (o.attributes[k] for k in range(len(o.attributes)))})
+                    walk(o)
+
+    walk(module.operation)
+    calls = [c for c in calls if str(c["call_target_name"]) == '"triton_kernel_call_ffi"']
+    assert len(calls) == 1
+    (call,) = calls
+    # the typed FFI's attribute dictionary, holding only the opaque kernel call
+    assert str(call["mhlo.backend_config"]).startswith("{opaque = ")
+    # five state outputs, each aliasing its input
+    assert len(call["output_operand_aliases"]) == 5
+    assert info["n_ops"] > 10_000 and info["compiler"] in ("nvcc", "nvrtc")
