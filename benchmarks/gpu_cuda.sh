@@ -21,7 +21,10 @@ s = jax.vmap(sim.init_state, (None, 0, None))(env, x, phys)
 open(sys.argv[1], "w").write(cukernel.emit_source(kernel.StepPlan.for_batch(env, x, phys, s))[0])
 PY
 ( ( time nvcc -cubin -arch=sm_90 -Xptxas -v "$out/walker.cu" -o /tmp/walker.cubin ) > "$out/ptxas.txt" 2>&1
-  cuobjdump --dump-sass /tmp/walker.cubin 2>/dev/null | grep -cE '^ +/\*[0-9a-f]{4}\*/' >> "$out/ptxas.txt" ) &
+  cuobjdump --dump-sass /tmp/walker.cubin > /tmp/walker.sass 2>&1
+  echo "SASS instructions: $(grep -cE '^ +/\*[0-9a-f]{4}\*/' /tmp/walker.sass)" >> "$out/ptxas.txt"
+  grep -oE '^ +/\*[0-9a-f]{4}\*/ +(@!?U?P[0-9T] +)?[A-Z0-9_]+' /tmp/walker.sass | awk '{print $NF}' \
+    | sort | uniq -c | sort -rn | head -30 >> "$out/ptxas.txt" ) &
 # each run's whole output in OUT/NAME.log; its JSON lines also in OUT/cuda.jsonl
 k() { name=$1; t=$2; shift 2
   timeout "$t" python3 benchmarks/gpu_kernel.py "$@" > "$out/$name.log" 2>&1; rc=$?
@@ -34,5 +37,5 @@ k sweep 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
 # the Triton kernel on the same machine, for the ratio
 k triton64 150 --kernel triton --batch 64 --duration 2 --repeats 5
 wait
-cat "$out/ptxas.txt" | grep -E "registers|spill|real|^[0-9]+$" >&2
+grep -vE "^(user|sys)" "$out/ptxas.txt" | head -50 >&2
 rm -f "$out/walker.cu"
