@@ -36,6 +36,8 @@ k fast64 100 --kernel cuda --batch 64 --duration 2 --repeats 5 --nvcc-flags "--p
 k sweep 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
 # the Triton kernel on the same machine, for the ratio
 k triton64 150 --kernel triton --batch 64 --duration 2 --repeats 5
+# the host's C kernel called from the GPU computation
+k host64 120 --kernel c --batch 64 --duration 2 --repeats 5
 wait
 grep -vE "^(user|sys)" "$out/ptxas.txt" | head -50 >&2
 rm -f "$out/walker.cu"
