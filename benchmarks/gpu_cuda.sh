@@ -31,13 +31,13 @@ k() { name=$1; t=$2; shift 2
   grep -E '^\{' "$out/$name.log" | tee -a "$out/cuda.jsonl"
   [ $rc = 0 ] || { echo "$name: exit $rc" >&2; grep -vE '^\{' "$out/$name.log" | tail -25 >&2; }; }
 k cuda64 170 --kernel cuda --batch 64 --duration 2 --repeats 5 --check
-# IEEE division and square roots off (one reciprocal and a multiply)
-k fast64 100 --kernel cuda --batch 64 --duration 2 --repeats 5 --nvcc-flags "--prec-div=false --prec-sqrt=false"
-k sweep 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
 # the Triton kernel on the same machine, for the ratio
-k triton64 150 --kernel triton --batch 64 --duration 2 --repeats 5
+k triton64 130 --kernel triton --batch 64 --duration 2 --repeats 5
+k sweep 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
 # the host's C kernel called from the GPU computation
-k host64 120 --kernel c --batch 64 --duration 2 --repeats 5
+k host64 100 --kernel c --batch 64 --duration 2 --repeats 5
+# IEEE division and square roots off (one reciprocal and a multiply)
+k fast64 90 --kernel cuda --batch 64 --duration 2 --repeats 5 --nvcc-flags "--prec-div=false --prec-sqrt=false"
 wait
 grep -vE "^(user|sys)" "$out/ptxas.txt" | head -50 >&2
 rm -f "$out/walker.cu"
