@@ -31,6 +31,7 @@ import functools
 import glob
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -180,6 +181,27 @@ class CudaCompilerError(RuntimeError):
 
 DEFAULT_FLAGS = ()  # IEEE division and square roots, FMA contraction: nvcc's defaults
 
+# the oldest PTX ISA version that each target accepts (the PTX ISA manual's
+# table of targets); the kernel uses no instruction newer than these
+_MIN_PTX_ISA = ((120, (8, 7)), (100, (8, 6)), (89, (7, 8)), (86, (7, 1)), (80, (7, 0)),
+                (75, (6, 3)), (0, (6, 0)))
+
+
+def lower_isa_version(text: str, arch: str) -> str:
+    """``text`` (PTX) declaring the oldest ISA version that target ``arch``
+    ("90") accepts, where it declared a newer one. jaxlib assembles the PTX with
+    the ptxas of its own CUDA release, which may be older than the compiler that
+    wrote it (CUDA 13's nvcc beside jax's CUDA 12 libraries) and then refuses
+    the newer version number, though the kernel uses no newer instruction."""
+    m = re.search(r"^\.version (\d+)\.(\d+)$", text, re.M)
+    if m is None:
+        return text
+    need = next(v for a, v in _MIN_PTX_ISA if int(arch) >= a)
+    have = (int(m.group(1)), int(m.group(2)))
+    if have <= need:
+        return text
+    return text[:m.start()] + f".version {need[0]}.{need[1]}" + text[m.end():]
+
 
 def find_nvcc() -> str | None:
     """nvcc: $CUDA_HOME/bin or $CUDA_PATH/bin, the PATH, /usr/local/cuda/bin."""
@@ -287,6 +309,7 @@ def ptx(source: str, arch: str, flags: tuple[str, ...] = DEFAULT_FLAGS,
             tmp = file.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text(text)
             os.replace(tmp, file)
+        text = lower_isa_version(text, arch)
         _PTX[key] = text
         return text, {"compile_s": time.perf_counter() - t, "cached": cached, "compiler": kind}
 

@@ -74,6 +74,18 @@ def test_cuda_kernel_needs_a_gpu_and_a_compiler(fused, monkeypatch):
         cukernel.ptx("extern \"C\" __global__ void walker_steps() {}", "90")
 
 
+def test_ptx_declares_the_oldest_isa_its_target_accepts():
+    """PTX from a newer compiler than jaxlib's ptxas declares the oldest ISA
+    version of its target; older declarations and the code stay as they are."""
+    ptx = "//\n.version 9.1\n.target sm_90\n.address_size 64\nadd.f32 %f1, %f2, %f3;\n"
+    low = cukernel.lower_isa_version(ptx, "90")
+    assert low == ptx.replace(".version 9.1", ".version 7.8")
+    assert cukernel.lower_isa_version(ptx, "120") == ptx.replace("9.1", "8.7")
+    old = ptx.replace("9.1", "7.0")
+    assert cukernel.lower_isa_version(old, "90") == old
+    assert cukernel.lower_isa_version("no header", "90") == "no header"
+
+
 def _has_kernel_call() -> bool:
     try:
         from jax._src import lib as jlib
