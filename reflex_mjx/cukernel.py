@@ -394,7 +394,6 @@ _steps_p.def_abstract_eval(_abstract)
 def _lowering(ctx, *args, ptx_text: str, num_warps: int, n: int, Bp: int, arch: int):
     from jax._src import lib as jlib
     from jax._src.lib import gpu_triton
-    from jax._src.lib.mlir import ir
 
     if jlib.version <= (0, 10, 2):
         raise NotImplementedError("the CUDA step kernel needs jaxlib > 0.10.2")
