@@ -33,9 +33,10 @@ k() { name=$1; t=$2; shift 2
 k cuda64 170 --kernel cuda --batch 64 --duration 2 --repeats 5 --check
 # the Triton kernel on the same machine, for the ratio
 k triton64 130 --kernel triton --batch 64 --duration 2 --repeats 5
+# the optimizer's "auto" evaluation (for small populations the host's C kernel,
+# called from the GPU computation), checked against the XLA step on the GPU
+k auto64 120 --kernel auto --batch 64 --duration 2 --repeats 5 --check
 k sweep 90 --kernel cuda --batch 16 256 1024 4096 --duration 2 --repeats 3
-# the host's C kernel called from the GPU computation
-k host64 100 --kernel c --batch 64 --duration 2 --repeats 5
 # IEEE division and square roots off (one reciprocal and a multiply)
 k fast64 90 --kernel cuda --batch 64 --duration 2 --repeats 5 --nvcc-flags "--prec-div=false --prec-sqrt=false"
 wait

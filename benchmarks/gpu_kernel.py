@@ -8,13 +8,15 @@ population, and whether the fall decisions agree. Walker 0 is the shipped gait
 unperturbed (its summary is printed on every kernel line).
 
 usage: python benchmarks/gpu_kernel.py --batch 64 4096 --duration 20 [--check]
-       [--kernel triton|cuda|c] [--block 1] [--warps 1] [--steps-per-call 2000] [--xla]
+       [--kernel triton|cuda|c|auto] [--block 1] [--warps 1] [--steps-per-call 2000] [--xla]
        [--nvcc-flags "-prec-div=false"]
 
 --kernel cuda runs reflex_mjx.cukernel (one thread per walker) instead of the
 Triton kernel (one walker per warp); its lines add the PTX compile's info.
 --kernel c runs the C step kernel on the host's cores from inside the GPU
-computation (a callback; the state crosses to the host and back once).
+computation (a callback; the state crosses to the host and back once);
+--kernel auto the optimizer's evaluation as "auto" chooses it (the line's
+info names the kernel).
 """
 
 from __future__ import annotations
@@ -65,8 +67,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--batch", type=int, nargs="+", default=[64])
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--kernel", choices=("triton", "cuda", "c"), default="triton",
-                    help="c: the host CPU's C kernel, called from the GPU computation")
+    ap.add_argument("--kernel", choices=("triton", "cuda", "c", "auto"), default="triton",
+                    help="c: the host CPU's C kernel, called from the GPU computation; "
+                         "auto: the optimizer's evaluation with step_kernel='auto'")
     ap.add_argument("--nvcc-flags", dest="nvcc_flags", default="",
                     help="options for nvcc / NVRTC (--kernel cuda)")
     ap.add_argument("--block", type=int, default=1)
@@ -107,7 +110,10 @@ def main() -> int:
             time_xla(pop, row)
             continue
         info: dict = {}
-        if a.kernel == "c":
+        if a.kernel == "auto":
+            info["step_kernel_kind"] = optimize.step_kernel_kind(env, "auto", b)
+            ev = optimize.make_population_eval(env, phys, n_steps, step_kernel="auto")
+        elif a.kernel == "c":
             from reflex_mjx import ckernel
 
             ev = ckernel.make_population_eval(env, phys, n_steps, info=info)

@@ -211,8 +211,17 @@ def check_step_kernel_mode(mode: str) -> None:
 # (benchmarks/RESULTS.md). The CPU step kernel (compiled C) has no such limit.
 STEP_KERNEL_AUTO_MAX_BATCH = 128
 
+# "auto" on a GPU backend evaluates a population of at most this many walkers
+# per host core with the host's C kernel (a callback from the GPU computation;
+# None: never). On a node with 16 Xeon cores and an H200 the C kernel took 7.7 us
+# per step at 64 walkers and 62 us at 1024, against 123 us (Triton kernel) and
+# 172 us (XLA step) on the GPU; the GPU's XLA step is ahead from about 3000
+# walkers on (205 us at 4096). 64 per core keeps a margin below that crossover.
+GPU_HOST_WALKERS_PER_CORE: int | None = 64
 
-def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None) -> str | None:
+
+def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None,
+                     host: bool = True) -> str | None:
     """Which step kernel evaluates a population of ``batch`` walkers per device
     (None = a small population): "c" (:mod:`reflex_mjx.ckernel`, CPUs), "cuda"
     (:mod:`reflex_mjx.cukernel`, CUDA GPUs with nvcc or NVRTC), "triton"
@@ -221,8 +230,12 @@ def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None)
     "c", "cuda" and "triton" name the kernel; "on" and "off" force the choice;
     "auto" takes a kernel with the fused pipeline only: on CPUs the C kernel
     where a C compiler is found and x64 is off (it is float32 code); on GPUs
-    :data:`GPU_STEP_KERNEL` where the CUDA kernel can be built, else the Triton
-    kernel for at most :data:`STEP_KERNEL_AUTO_MAX_BATCH` walkers."""
+    the host's C kernel for populations of at most
+    :data:`GPU_HOST_WALKERS_PER_CORE` walkers per host core (where ``batch`` is
+    given and ``host``: one device evaluates the population), else
+    :data:`GPU_STEP_KERNEL` where the CUDA kernel can be built,
+    else the Triton kernel for at most :data:`STEP_KERNEL_AUTO_MAX_BATCH`
+    walkers."""
     check_step_kernel_mode(mode)
     if mode not in ("auto", "off") and env.cfg.pipeline != "fused":
         raise ValueError(f"step_kernel={mode!r} needs pipeline='fused', got "
@@ -233,8 +246,12 @@ def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None)
         return None
     backend = jax.default_backend()
     if backend == "gpu":
-        from reflex_mjx import cukernel
+        from reflex_mjx import ckernel, cukernel
 
+        if (mode == "auto" and host and GPU_HOST_WALKERS_PER_CORE and batch is not None
+                and batch <= GPU_HOST_WALKERS_PER_CORE * ckernel.default_threads()
+                and not jax.config.read("jax_enable_x64") and ckernel.available()):
+            return "c"
         if GPU_STEP_KERNEL == "cuda" and cukernel.available():
             return "cuda"
         small = batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
@@ -293,19 +310,21 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
         # the cores that host devices would split
         return ckernel.make_population_eval(env, phys, n_steps, keys=keys)
 
-    kernel_evals: dict = {}  # one per GPU kernel: its step plan is made once
+    kernel_evals: dict = {}  # one per kernel: its step plan is made once
 
     def kernel_eval(kind: str):
         if kind not in kernel_evals:
             from reflex_mjx import cukernel, kernel
 
-            mod = {"cuda": cukernel, "triton": kernel}[kind]
+            from reflex_mjx import ckernel
+
+            mod = {"c": ckernel, "cuda": cukernel, "triton": kernel}[kind]
             kernel_evals[kind] = mod.make_population_eval(env, phys, n_steps, keys=keys)
         return kernel_evals[kind]
 
     def eval_local(pop):
         b = pop.shape[0]
-        kind = step_kernel_kind(env, step_kernel, b)
+        kind = step_kernel_kind(env, step_kernel, b, host=n_devices <= 1)
         if kind is not None:
             return kernel_eval(kind)(pop)
         if chunk is not None and b > chunk:

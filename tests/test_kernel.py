@@ -1,6 +1,8 @@
 """The step kernel (reflex_mjx.kernel): its scalar program against the XLA step,
 the Triton lowering, and the scalarizer's rules on small functions."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -119,9 +121,9 @@ def test_step_kernel_modes(fused):
     gpu = jax.default_backend() == "gpu"
     # auto: the Triton kernel on GPUs, the C kernel on CPUs with a C compiler
     assert optimize.use_step_kernel(env, "auto") == (gpu or ckernel.available())
-    # on GPUs large populations per device stay on the XLA step (faster there)
     big = optimize.STEP_KERNEL_AUTO_MAX_BATCH + 1
-    assert optimize.use_step_kernel(env, "auto", big) == (not gpu and ckernel.available())
+    if not gpu:
+        assert optimize.use_step_kernel(env, "auto", big) == ckernel.available()
     assert optimize.use_step_kernel(env, "on", 4096)
     with pytest.raises(ValueError, match="step_kernel"):
         optimize.use_step_kernel(env, "yes")
@@ -141,3 +143,34 @@ def test_step_kernel_modes(fused):
     assert cli._STEP_KERNELS == optimize.STEP_KERNEL_MODES
     with pytest.raises(ValueError, match="step_kernel"):
         optimize.OptimizeConfig(step_kernel="fast").validate()
+
+
+def test_step_kernel_choice_on_a_gpu_node(fused, monkeypatch):
+    """What "auto" takes on a GPU backend (the backend faked): the host's C
+    kernel for populations of up to GPU_HOST_WALKERS_PER_CORE walkers per core
+    evaluated by one device, else the GPU kernel up to
+    STEP_KERNEL_AUTO_MAX_BATCH walkers, else the XLA step."""
+    from reflex_mjx import ckernel, cukernel
+
+    env, _ = fused
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(ckernel, "default_threads", lambda: 16)
+    monkeypatch.setattr(ckernel, "available", lambda: True)
+    monkeypatch.setattr(cukernel, "available", lambda: False)
+    per_core = optimize.GPU_HOST_WALKERS_PER_CORE
+    kind = functools.partial(optimize.step_kernel_kind, env)
+    assert kind("auto", 64) == "c" and kind("auto", 16 * per_core) == "c"
+    # past the host's share: the XLA step (above the GPU kernel's limit)
+    assert 16 * per_core + 1 > optimize.STEP_KERNEL_AUTO_MAX_BATCH
+    assert kind("auto", 16 * per_core + 1) is None
+    # several devices, or no batch size: the GPU kernel; "on" forces a GPU kernel
+    assert kind("auto", 64, host=False) == "triton" and kind("auto") == "triton"
+    assert kind("on", 64) == "triton" and kind("on", 100_000) == "triton"
+    monkeypatch.setattr(cukernel, "available", lambda: True)
+    monkeypatch.setattr(optimize, "GPU_STEP_KERNEL", "cuda")
+    assert kind("auto", 64, host=False) == "cuda" and kind("auto", 100_000) == "cuda"
+    monkeypatch.setattr(ckernel, "available", lambda: False)  # no C compiler
+    assert kind("auto", 64) == "cuda"
+    monkeypatch.setattr(ckernel, "available", lambda: True)
+    monkeypatch.setattr(optimize, "GPU_HOST_WALKERS_PER_CORE", None)
+    assert kind("auto", 64) == "cuda"
