@@ -61,6 +61,7 @@ def test_forward_quantities_match_mjx(setup, fused_forward, seed):
     np.testing.assert_allclose(np.asarray(M), ref_m, atol=2e-5 * np.max(np.abs(ref_m)))
 
 
+@pytest.mark.slow  # 30-70 s; the split step is checked against MuJoCo C in the default run
 def test_tree_solve_and_euler_match_dense_and_mjx(setup):
     """The tree-sparse L^T D L solve equals a dense solve of (M + extra) with extra
     on the tree pattern, and the position update equals mjx.euler."""

@@ -149,6 +149,14 @@ def test_slope_contact_ground_normal(env, nominal, init):
     assert abs(h[1].min()) < 1e-5
 
 
+def test_bad_pipeline_options_are_refused():
+    with pytest.raises(ValueError, match="pipeline"):
+        sim.make_env(sim.with_options(sim.SimConfig(), pipeline="fast"))
+    with pytest.raises(ValueError, match="fused_stages"):
+        sim.make_env(sim.with_options(sim.SimConfig(), fused_stages="yes"))
+
+
+@pytest.mark.slow  # a 25-50 s compile; the default run checks the C kernel's walk against it
 def test_lean_pipeline_matches_mjx_reference(walk_2s):
     """The lean path (lean MJX stages, foot Jacobians) and the reference path
     (full mjx.fwd_position/fwd_velocity + xfrc_accumulate) agree on a 2 s walk.
@@ -163,10 +171,6 @@ def test_lean_pipeline_matches_mjx_reference(walk_2s):
         np.testing.assert_allclose(np.asarray(out["lean"][k]), np.asarray(out["mjx"][k]),
                                    rtol=1e-3, atol=1e-4)
     assert int(out["lean"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
-    with pytest.raises(ValueError, match="pipeline"):
-        sim.make_env(sim.with_options(sim.SimConfig(), pipeline="fast"))
-    with pytest.raises(ValueError, match="fused_stages"):
-        sim.make_env(sim.with_options(sim.SimConfig(), fused_stages="yes"))
 
 
 @pytest.mark.slow
