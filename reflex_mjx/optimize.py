@@ -314,9 +314,7 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
 
     def kernel_eval(kind: str):
         if kind not in kernel_evals:
-            from reflex_mjx import cukernel, kernel
-
-            from reflex_mjx import ckernel
+            from reflex_mjx import ckernel, cukernel, kernel
 
             mod = {"c": ckernel, "cuda": cukernel, "triton": kernel}[kind]
             kernel_evals[kind] = mod.make_population_eval(env, phys, n_steps, keys=keys)

@@ -152,7 +152,8 @@ def test_step_kernel_choice_on_a_gpu_node(fused, monkeypatch):
     STEP_KERNEL_AUTO_MAX_BATCH walkers, else the XLA step."""
     from reflex_mjx import ckernel, cukernel
 
-    env, _ = fused
+    env, phys = fused
+    has_cc = ckernel.available()
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     monkeypatch.setattr(ckernel, "default_threads", lambda: 16)
     monkeypatch.setattr(ckernel, "available", lambda: True)
@@ -174,3 +175,9 @@ def test_step_kernel_choice_on_a_gpu_node(fused, monkeypatch):
     monkeypatch.setattr(ckernel, "available", lambda: True)
     monkeypatch.setattr(optimize, "GPU_HOST_WALKERS_PER_CORE", None)
     assert kind("auto", 64) == "cuda"
+    if has_cc:
+        # the optimizer's evaluation then calls the C kernel from the computation
+        monkeypatch.setattr(optimize, "GPU_HOST_WALKERS_PER_CORE", 64)
+        pop = jnp.asarray(np.tile(params_lib.default_table().nominal, (8, 1)), jnp.float32)
+        jaxpr = str(jax.make_jaxpr(optimize.make_population_eval(env, phys, 20))(pop))
+        assert "pure_callback" in jaxpr and "walker_steps" not in jaxpr
