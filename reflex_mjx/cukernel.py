@@ -182,9 +182,10 @@ class CudaCompilerError(RuntimeError):
 DEFAULT_FLAGS = ()  # IEEE division and square roots, FMA contraction: nvcc's defaults
 
 # the oldest PTX ISA version that each target accepts (the PTX ISA manual's
-# table of targets); the kernel uses no instruction newer than these
-_MIN_PTX_ISA = ((120, (8, 7)), (100, (8, 6)), (89, (7, 8)), (86, (7, 1)), (80, (7, 0)),
-                (75, (6, 3)), (0, (6, 0)))
+# table of targets); the kernel uses no instruction newer than these. Targets
+# not listed keep the version their compiler wrote.
+_MIN_PTX_ISA = {"75": (6, 3), "80": (7, 0), "86": (7, 1), "87": (7, 4), "89": (7, 8),
+                "90": (7, 8), "100": (8, 6), "120": (8, 7)}
 
 
 def lower_isa_version(text: str, arch: str) -> str:
@@ -194,11 +195,8 @@ def lower_isa_version(text: str, arch: str) -> str:
     wrote it (CUDA 13's nvcc beside jax's CUDA 12 libraries) and then refuses
     the newer version number, though the kernel uses no newer instruction."""
     m = re.search(r"^\.version (\d+)\.(\d+)$", text, re.M)
-    if m is None:
-        return text
-    need = next(v for a, v in _MIN_PTX_ISA if int(arch) >= a)
-    have = (int(m.group(1)), int(m.group(2)))
-    if have <= need:
+    need = _MIN_PTX_ISA.get(arch)
+    if m is None or need is None or (int(m.group(1)), int(m.group(2))) <= need:
         return text
     return text[:m.start()] + f".version {need[0]}.{need[1]}" + text[m.end():]
 

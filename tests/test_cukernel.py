@@ -84,6 +84,7 @@ def test_ptx_declares_the_oldest_isa_its_target_accepts():
     old = ptx.replace("9.1", "7.0")
     assert cukernel.lower_isa_version(old, "90") == old
     assert cukernel.lower_isa_version("no header", "90") == "no header"
+    assert cukernel.lower_isa_version(ptx, "103") == ptx  # a target not in the table
 
 
 def _has_kernel_call() -> bool:
