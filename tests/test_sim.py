@@ -114,6 +114,7 @@ def test_vmap_equals_single_and_no_recompile(env, phys, nominal, fast_compile):
     assert single._cache_size() == 1
 
 
+@pytest.mark.slow  # 30 s; the default run records through `reflex-mjx simulate` (test_cli)
 def test_record_shapes(env, phys, nominal, fast_compile):
     fn = jax.jit(lambda v: sim.rollout(env, v, phys, 105, record_every=10))
     s, rec = fn.lower(nominal).compile(fast_compile)(nominal)
