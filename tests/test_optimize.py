@@ -52,6 +52,9 @@ def test_smoke_and_resume_equals_uninterrupted(tmp_path):
         tmp_path / "full" / "history.csv")
     with open(tmp_path / "part" / "checkpoint.pkl", "rb") as f:
         assert pickle.load(f)["gen"] == 4
+    # 8 generations of new parameter vectors, three optimizers: one compilation
+    (_, _, gen_fn), = full._gen_fns.values()
+    assert gen_fn._cache_size() == 1
 
 
 def test_sanitize_maps_nan_to_worst():

@@ -45,6 +45,8 @@ def _random_state(m, seed):
     return qpos.astype(np.float32), rng.normal(size=m.nv).astype(np.float32) * 2.0
 
 
+@pytest.mark.slow  # 23 s; the fused step is checked against the lean one per step through the
+# step kernels' scalar program (tests/test_ckernel.py, tests/test_kernel.py)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_forward_quantities_match_mjx(setup, fused_forward, seed):
     """Kinematics, COM, cdof, cvel, M and the bias force of random states (tumbling

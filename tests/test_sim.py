@@ -94,6 +94,7 @@ def test_diverged_walker_gets_finite_worst_cost(env, phys, nominal, init):
     assert np.isfinite(out["cost"]) and 199.0 <= float(out["cost"]) <= 200.0
 
 
+@pytest.mark.slow  # 34-60 s; test_optimize checks that generations never recompile
 def test_vmap_equals_single_and_no_recompile(env, phys, nominal, fast_compile):
     n = 400
     tab = params.default_table()
