@@ -18,12 +18,13 @@ class UserError(Exception):
     """An input problem reported as one line."""
 
 
-
 _STEP_KERNELS = ("auto", "on", "off", "c", "cuda", "triton")  # optimize.STEP_KERNEL_MODES
 _STEP_KERNEL_HELP = ("evaluate with a step kernel: c (CPU), cuda or triton (GPU), on, off, "
                      "or auto (default: with the fused pipeline, the C kernel on CPUs where a "
-                     "C compiler is found; on CUDA GPUs the CUDA kernel where nvcc or NVRTC "
-                     "is found, else the Triton kernel for at most 128 walkers per device)")
+                     "C compiler is found; on GPUs the host's C kernel for up to 64 walkers "
+                     "per host core, else the Triton kernel for at most 128 walkers per "
+                     "device)")
+
 
 def _positive(name):
     def conv(s):
