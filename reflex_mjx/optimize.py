@@ -244,24 +244,26 @@ def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None,
         return mode
     if mode == "off" or env.cfg.pipeline != "fused":
         return None
+    from reflex_mjx import ckernel
+
+    def c_usable():  # the C kernel is float32 code and needs a C compiler
+        return not jax.config.read("jax_enable_x64") and ckernel.available()
+
     backend = jax.default_backend()
     if backend == "gpu":
-        from reflex_mjx import ckernel, cukernel
+        from reflex_mjx import cukernel
 
         if (mode == "auto" and host and GPU_HOST_WALKERS_PER_CORE and batch is not None
                 and batch <= GPU_HOST_WALKERS_PER_CORE * ckernel.default_threads()
-                and not jax.config.read("jax_enable_x64") and ckernel.available()):
+                and c_usable()):
             return "c"
         if GPU_STEP_KERNEL == "cuda" and cukernel.available():
             return "cuda"
         small = batch is None or batch <= STEP_KERNEL_AUTO_MAX_BATCH
         return "triton" if mode == "on" or small else None
-    from reflex_mjx import ckernel
-
     if mode == "on":
         return "c"
-    ok = backend == "cpu" and not jax.config.read("jax_enable_x64") and ckernel.available()
-    return "c" if ok else None
+    return "c" if backend == "cpu" and c_usable() else None
 
 
 def use_step_kernel(env: sim.Env, mode: str = "auto", batch: int | None = None) -> bool:
