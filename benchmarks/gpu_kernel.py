@@ -8,11 +8,13 @@ population, and whether the fall decisions agree. Walker 0 is the shipped gait
 unperturbed (its summary is printed on every kernel line).
 
 usage: python benchmarks/gpu_kernel.py --batch 64 4096 --duration 20 [--check]
-       [--kernel triton|cuda|c|auto] [--block 1] [--warps 1] [--steps-per-call 2000] [--xla]
+       [--kernel triton|cuda|c|auto] [--block 1] [--warps 1] [--split 1]
+       [--steps-per-call 2000] [--xla]
        [--nvcc-flags "-prec-div=false"]
 
---kernel cuda runs reflex_mjx.cukernel (one thread per walker) instead of the
-Triton kernel (one walker per warp); its lines add the PTX compile's info.
+--kernel cuda runs reflex_mjx.cukernel (one thread per walker, or with --split K
+one walker's step spread over K warps) instead of the Triton kernel (one walker
+per warp); its lines add the PTX compile's info.
 --kernel c runs the C step kernel on the host's cores from inside the GPU
 computation (a callback; the state crosses to the host and back once);
 --kernel auto the optimizer's evaluation as "auto" chooses it (the line's
@@ -74,6 +76,9 @@ def main() -> int:
                     help="options for nvcc / NVRTC (--kernel cuda)")
     ap.add_argument("--block", type=int, default=1)
     ap.add_argument("--warps", type=int, default=1)
+    ap.add_argument("--split", type=int, nargs="+", default=[cukernel.DEFAULT_SPLIT],
+                    help="--kernel cuda: warps that share 32 walkers' steps (1: a thread "
+                         "each); several values run one after the other")
     ap.add_argument("--steps-per-call", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--params-per-step", dest="hoist", action="store_false",
@@ -99,11 +104,11 @@ def main() -> int:
                               realtime_factor=b * a.duration / run)), flush=True)
         return ref
 
-    for b in a.batch:
+    for split, b in [(sp, b) for sp in a.split for b in a.batch]:
         pop = population(b, a.spread)
         row = dict(batch=b, duration_s=a.duration, dt=env.cfg.dt, kernel=a.kernel,
                    block=a.block, nvcc_flags=a.nvcc_flags,
-                   num_warps=a.warps, steps_per_call=a.steps_per_call,
+                   num_warps=a.warps, split=split, steps_per_call=a.steps_per_call,
                    hoist_params=a.hoist,
                    device=f"{dev.platform}:{dev.device_kind}", date=time.strftime("%Y-%m-%d"))
         if a.xla_only:
@@ -119,7 +124,8 @@ def main() -> int:
             ev = ckernel.make_population_eval(env, phys, n_steps, info=info)
         elif a.kernel == "cuda":
             ev = cukernel.make_population_eval(env, phys, n_steps, a.warps, info=info,
-                                               flags=tuple(a.nvcc_flags.split()))
+                                               flags=tuple(a.nvcc_flags.split()),
+                                               split=split)
         else:
             ev = kernel.make_population_eval(env, phys, n_steps, a.block, a.steps_per_call,
                                              a.warps, hoist_params=a.hoist)

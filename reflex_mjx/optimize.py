@@ -195,9 +195,12 @@ def worst_of(evals):
 
 
 STEP_KERNEL_MODES = ("auto", "on", "off", "c", "cuda", "triton")
-# which kernel "auto" and "on" take on GPUs: "triton" until the CUDA kernel
-# (reflex_mjx.cukernel, step_kernel="cuda") has been measured on a GPU
-GPU_STEP_KERNEL = "triton"
+# which kernel "auto" and "on" take on GPUs where it can be built: the CUDA
+# kernel (reflex_mjx.cukernel, each walker's step spread over 16 warps) took
+# 27.9 us per step at 64 walkers on an H100 against 122.4 us for the Triton
+# kernel and 157.0 us for the XLA step in the same run, and 64.5 us (8 warps)
+# at 4096 walkers (benchmarks/RESULTS.md)
+GPU_STEP_KERNEL = "cuda"
 
 
 def check_step_kernel_mode(mode: str) -> None:
@@ -213,11 +216,11 @@ STEP_KERNEL_AUTO_MAX_BATCH = 128
 
 # "auto" on a GPU backend evaluates a population of at most this many walkers
 # per host core with the host's C kernel (a callback from the GPU computation;
-# None: never). On a node with 16 Xeon cores and an H200 the C kernel took 7.7 us
-# per step at 64 walkers and 62 us at 1024, against 123 us (Triton kernel) and
-# 172 us (XLA step) on the GPU; the GPU's XLA step is ahead from about 3000
-# walkers on (205 us at 4096). 64 per core keeps a margin below that crossover.
-GPU_HOST_WALKERS_PER_CORE: int | None = 64
+# None: never). On the 16-core hosts of the H100 and H200 nodes the C kernel
+# took 6.9-7.7 us per step at 64 walkers (called from the GPU computation) and
+# 62 us at 1024; the CUDA kernel took 27.9 us at 64 and 52.8 us at 1024 on the
+# H100. The crossover near 50 walkers per core is kept below with 32.
+GPU_HOST_WALKERS_PER_CORE: int | None = 32
 
 
 def step_kernel_kind(env: sim.Env, mode: str = "auto", batch: int | None = None,

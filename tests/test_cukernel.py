@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from reflex_mjx import ckernel, cukernel, kernel, sim
+from reflex_mjx import ckernel, cukernel, kernel, sim, warpsplit
 
 pytestmark = pytest.mark.skipif(not ckernel.available(), reason="no C compiler")
 
@@ -58,6 +58,37 @@ def test_cuda_source_steps_in_one_launch_equal_single_launches(host, perturbed):
         np.testing.assert_array_equal(a, b)
     # the padding walkers (copies of the last) advance like it
     np.testing.assert_array_equal(three[0][:, 2], three[0][:, 31])
+
+
+@pytest.mark.parametrize("warps", [8, pytest.param(3, marks=pytest.mark.slow)])
+def test_split_kernel_equals_one_thread_kernel(host, perturbed, warps):
+    """Each walker's step spread over the warps of a block (here the block's
+    threads are POSIX threads meeting at a barrier) gives the one-thread
+    kernel's state bit for bit, over steps in one launch and across launches,
+    with the outputs aliasing the inputs or not."""
+    plan, lib, (f, i, P, bufs) = host
+    _, s, _ = perturbed
+    src, n_ops = cukernel.emit_source(plan, split=warps)
+    assert n_ops > 10_000 and f"#define TPB {32 * warps}" in src
+    assert 48 * 1024 < warpsplit.shared_bytes(src) <= cukernel.MAX_SHARED_BYTES
+    split = cukernel.host_build(src, flags=("-O0",))
+    i0 = int(s.i[0])
+    ref = cukernel.host_advance(lib, 4, i0, f, i, P, bufs, alias=False)
+    got = cukernel.host_advance(split, 3, i0, f, i, P, bufs, alias=False)
+    got = cukernel.host_advance(split, 1, i0 + 3, *got[:2], P, got[2])
+    for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(got), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isfinite(ref[0]).all() and not np.array_equal(ref[0], f)
+
+
+def test_split_schedule_refuses_bad_options():
+    line = ["const vf v0 = s0 + p0;"]
+    with pytest.raises(ValueError, match="at least 2 warps"):
+        warpsplit.schedule(line, ["v0"], [], [[], [], []], None, 1)
+    with pytest.raises(ValueError, match="gap"):
+        warpsplit.schedule(line, ["v0"], [], [[], [], []], None, 2, gap=0)
+    with pytest.raises(ValueError, match="not a statement"):
+        warpsplit.schedule(["v0 = 1;"], ["v0"], [], [[], [], []], None, 2)
 
 
 def test_cuda_kernel_needs_a_gpu_and_a_compiler(fused, monkeypatch):
