@@ -76,9 +76,10 @@ def main() -> int:
                     help="options for nvcc / NVRTC (--kernel cuda)")
     ap.add_argument("--block", type=int, default=1)
     ap.add_argument("--warps", type=int, default=1)
-    ap.add_argument("--split", type=int, nargs="+", default=[cukernel.DEFAULT_SPLIT],
+    ap.add_argument("--split", type=int, nargs="+", default=[None],
                     help="--kernel cuda: warps that share 32 walkers' steps (1: a thread "
-                         "each); several values run one after the other")
+                         "each; default: cukernel.default_split of the batch); several "
+                         "values run one after the other")
     ap.add_argument("--steps-per-call", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--params-per-step", dest="hoist", action="store_false",

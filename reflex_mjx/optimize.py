@@ -196,10 +196,10 @@ def worst_of(evals):
 
 STEP_KERNEL_MODES = ("auto", "on", "off", "c", "cuda", "triton")
 # which kernel "auto" and "on" take on GPUs where it can be built: the CUDA
-# kernel (reflex_mjx.cukernel, each walker's step spread over 16 warps) took
-# 27.9 us per step at 64 walkers on an H100 against 122.4 us for the Triton
-# kernel and 157.0 us for the XLA step in the same run, and 64.5 us (8 warps)
-# at 4096 walkers (benchmarks/RESULTS.md)
+# kernel (reflex_mjx.cukernel, each walker's step spread over the warps of a
+# block) took 27.6-27.9 us per step at 64 walkers on an H100 against 122.4 us
+# for the Triton kernel and 156-157 us for the XLA step, and 2.53 s for 4096
+# walkers x 20 s against 8.2 s for the XLA step (benchmarks/RESULTS.md)
 GPU_STEP_KERNEL = "cuda"
 
 

@@ -81,6 +81,15 @@ def test_split_kernel_equals_one_thread_kernel(host, perturbed, warps):
     assert np.isfinite(ref[0]).all() and not np.array_equal(ref[0], f)
 
 
+def test_default_split_follows_the_batch():
+    """16 warps per 32 walkers for CMA-ES-sized populations, 8 for large ones
+    (the faster of the two on an H100 at each size, benchmarks/RESULTS.md)."""
+    assert cukernel.default_split(64) == 16
+    assert cukernel.default_split(cukernel.SPLIT16_MAX_BATCH) == 16
+    assert cukernel.default_split(cukernel.SPLIT16_MAX_BATCH + 1) == 8
+    assert cukernel.default_split(4096) == 8
+
+
 def test_split_schedule_refuses_bad_options():
     line = ["const vf v0 = s0 + p0;"]
     with pytest.raises(ValueError, match="at least 2 warps"):
