@@ -74,15 +74,17 @@ def test_simulate_writes_outputs(tmp_path, capsys):
 def test_bench_smoke(capsys):
     """`reflex-mjx bench` in CI size, on the default CPU path (the fused pipeline,
     the C step kernel where a C compiler is found): one JSON line per batch with the
-    documented keys, the MuJoCo C baseline and its ratio."""
+    documented keys, the MuJoCo C baseline and its ratio. Its population of 1024
+    runs to the end on the CPU (the issue's large-population check; the XLA
+    path's chunking at that size is tests/test_large_population.py, -m slow)."""
     from reflex_mjx import ckernel
 
-    code = cli.main(["bench", "--batch", "1", "2", "--duration", "0.005", "--repeats", "1",
+    code = cli.main(["bench", "--batch", "1024", "--duration", "0.005", "--repeats", "1",
                      "--baseline", "--set", "pipeline=\"fused\""])
     assert code == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
             if line.startswith("{")]
-    assert [r["batch"] for r in rows] == [1, 2]
+    assert [r["batch"] for r in rows] == [1024]
     keys = ("batch", "duration_s", "dt", "steps_per_s", "realtime_factor", "compile_s",
             "run_s", "peak_mem_mb", "device", "baseline_steps_per_s", "ratio_to_mujoco_c")
     for r in rows:
