@@ -93,14 +93,13 @@ def schedule(lines: list[str], f_new: list[str], i_new: list[str], writes: list[
         raise ValueError(f"a split step needs at least 2 warps, got {n_warps}")
     if gap < 1:
         raise ValueError(f"gap must be >= 1 phase, got {gap}")
-    names, types, exprs, deps, cost = [], [], [], [], []
+    names, types, deps, cost = [], [], [], []
     for ln in lines:
         m = _DEF.match(ln)
         if m is None:
             raise ValueError(f"not a statement of the step: {ln!r}")
         types.append(m.group(1))
         names.append(m.group(2))
-        exprs.append(m.group(3))
         deps.append(sorted(set(_TOK.findall(m.group(3)))))
         cost.append(_cost(m.group(3)))
     index = {n: i for i, n in enumerate(names)}
@@ -229,22 +228,26 @@ def schedule(lines: list[str], f_new: list[str], i_new: list[str], writes: list[
         n_def[(warp_of[i], names[i])] += 1
     code = [[[] for _ in range(L + 2)] for _ in range(K)]
     sched.decl = [[] for _ in range(K)]
+
+    def ctype(t):
+        if t[0] == "p":
+            return "vf"
+        return _column(t)[0] if t[0] == "s" else vtype[t]
+
+    def slot_of(t):
+        return f"{'SX' if vtype[t] == 'vf' else 'SXI'}[{slot[t]} * 32 + lane]"
+
     for (w, t), c in sorted(n_def.items(), key=lambda kv: (kv[0][0], kv[0][1])):
         if c > 1:
-            ty = "vf" if t[0] == "p" else ("vi" if t.startswith("si") else
-                                            ("vf" if t[0] == "s" else vtype[t]))
-            sched.decl[w].append(f"{ty} {t};")
+            sched.decl[w].append(f"{ctype(t)} {t};")
     for w, q, t in sorted(reads, key=lambda r: (r[0], r[1])):
         if t[0] == "p":
             src = f"PS[{t[1:]} * 32 + lane]"
-            ty = "vf"
         elif t in sched.shared_state:
-            ty, arr = ("vi", "SI") if t.startswith("si") else ("vf", "SS")
-            src = f"{arr}[{sched.shared_state[t]} * 32 + lane]"
+            src = _shared(t, sched.shared_state[t])
         else:
-            ty = vtype[t]
-            src = f"{'SX' if ty == 'vf' else 'SXI'}[{slot[t]} * 32 + lane]"
-        lhs = t if n_def[(w, t)] > 1 else f"const {ty} {t}"
+            src = slot_of(t)
+        lhs = t if n_def[(w, t)] > 1 else f"const {ctype(t)} {t}"
         code[w][q].append(f"{lhs} = {src};")
     for i in range(n):
         w, p, t = warp_of[i], level[i], names[i]
@@ -253,7 +256,7 @@ def schedule(lines: list[str], f_new: list[str], i_new: list[str], writes: list[
             ln = ln.split(" ", 2)[2]  # drop "const vf"
         code[w][p].append(ln)
         if t in slot:
-            code[w][p].append(f"{'SX' if types[i] == 'vf' else 'SXI'}[{slot[t]} * 32 + lane] = {t};")
+            code[w][p].append(f"{slot_of(t)} = {t};")
     for kind, k, t in outputs:
         w = out_warp.get((kind, k))
         if w is None:
@@ -263,8 +266,7 @@ def schedule(lines: list[str], f_new: list[str], i_new: list[str], writes: list[
             continue
         name = f"{kind}{k}"
         if name in sched.shared_state:
-            arr = "SI" if kind == "si" else "SS"
-            code[w][L + 1].append(f"{arr}[{sched.shared_state[name]} * 32 + lane] = {t};")
+            code[w][L + 1].append(f"{_shared(name, sched.shared_state[name])} = {t};")
         else:
             code[w][L + 1].append(f"{name} = {t};")
     sched.code = code
@@ -308,10 +310,8 @@ def emit_kernel(st, n_warps: int, prelude: str, signature: str, host_driver: str
         body = list(views) + list(st.consts)
         mine = [t for t, o in sch.reg_state.items() if o == w]
         for t in mine:
-            if t.startswith("si"):
-                body.append(f"vi {t} = ldi(i_in + (size_t){t[2:]} * Bp + b);")
-            else:
-                body.append(f"vf {t} = ldf(f_in + (size_t){t[1:]} * Bp + b);")
+            ty, ld, _, col_in, _ = _column(t)
+            body.append(f"{ty} {t} = {ld}({col_in});")
         body.append("for (int32_t t = 0; t < n; t++) {")
         body += ["  " + ln for ln in st.head() + sch.decl[w]]
         for p in range(1, L + 2):
@@ -319,16 +319,12 @@ def emit_kernel(st, n_warps: int, prelude: str, signature: str, host_driver: str
             body.append("  BAR();")
         body.append("}")
         for t in mine:
-            if t.startswith("si"):
-                body.append(f"sti(iv + (size_t){t[2:]} * Bp + b, {t});")
-            else:
-                body.append(f"stf(f + (size_t){t[1:]} * Bp + b, {t});")
+            _, _, st_, _, col = _column(t)
+            body.append(f"{st_}({col}, {t});")
         for t, s in sch.shared_state.items():
             if sch.writer.get(t, 0) == w:
-                if t.startswith("si"):
-                    body.append(f"sti(iv + (size_t){t[2:]} * Bp + b, SI[{s} * 32 + lane]);")
-                else:
-                    body.append(f"stf(f + (size_t){t[1:]} * Bp + b, SS[{s} * 32 + lane]);")
+                _, _, st_, _, col = _column(t)
+                body.append(f"{st_}({col}, {_shared(t, s)});")
         out += ["  " + ln for ln in body]
         out.append("}")
     out.append(signature)
@@ -346,10 +342,8 @@ def emit_kernel(st, n_warps: int, prelude: str, signature: str, host_driver: str
                    f"      for (int64_t k = 0; k < {st.dlen[j] * st.dsz[j]}; k++) "
                    f"{name}[k * Bp + b] = {name}_in[k * Bp + b];")
     for t, s in sch.shared_state.items():
-        if t.startswith("si"):
-            out.append(f"    SI[{s} * 32 + lane] = ldi(i_in + (size_t){t[2:]} * Bp + b);")
-        else:
-            out.append(f"    SS[{s} * 32 + lane] = ldf(f_in + (size_t){t[1:]} * Bp + b);")
+        _, ld, _, col_in, _ = _column(t)
+        out.append(f"    {_shared(t, s)} = {ld}({col_in});")
     out.append("  }")
     out.append("  BAR();")
     out.append("  switch (wp) {")
@@ -360,6 +354,19 @@ def emit_kernel(st, n_warps: int, prelude: str, signature: str, host_driver: str
     out.append("}")
     out.append(host_driver)
     return "\n".join(out) + "\n", sch
+
+
+def _column(t: str) -> tuple[str, str, str, str, str]:
+    """State variable ``t`` ("s3", "si1"): its C type, load and store, and its
+    column of the input and of the output arrays (walker ``b``)."""
+    if t.startswith("si"):
+        return "vi", "ldi", "sti", f"i_in + (size_t){t[2:]} * Bp + b", f"iv + (size_t){t[2:]} * Bp + b"
+    return "vf", "ldf", "stf", f"f_in + (size_t){t[1:]} * Bp + b", f"f + (size_t){t[1:]} * Bp + b"
+
+
+def _shared(t: str, slot: int) -> str:
+    """State variable ``t``'s place in shared memory."""
+    return f"{'SI' if t.startswith('si') else 'SS'}[{slot} * 32 + lane]"
 
 
 def shared_bytes(source: str) -> int:
