@@ -114,6 +114,32 @@ def test_cuda_kernel_needs_a_gpu_and_a_compiler(fused, monkeypatch):
         cukernel.ptx("extern \"C\" __global__ void walker_steps() {}", "90")
 
 
+def test_ptx_built_elsewhere_serves_without_a_compiler(tmp_path, monkeypatch):
+    """PTX in the cache serves the same source, target and options whichever
+    compiler made it: a machine without nvcc or NVRTC, told which one to use,
+    finds it; a source not in the cache fails with a clear message; a bad
+    $REFLEX_MJX_CUDA_COMPILER is refused."""
+    monkeypatch.setenv("REFLEX_MJX_CACHE", str(tmp_path))
+    src = 'extern "C" __global__ void walker_steps() {}'
+    text = "//\n.version 8.0\n.target sm_90\n.address_size 64\n"
+    monkeypatch.setattr(cukernel, "_ptx_nvrtc", lambda *a: text)
+    monkeypatch.setattr(cukernel, "find_nvcc", lambda: None)
+    monkeypatch.setattr(cukernel, "find_nvrtc", lambda: "/lib/libnvrtc.so")
+    built, info = cukernel.ptx(src, "90", cache=True)
+    assert built == text.replace("8.0", "7.8") and not info["cached"]
+    cukernel._PTX.clear()
+    monkeypatch.setattr(cukernel, "find_nvrtc", lambda: None)
+    assert cukernel.compiler() is None
+    monkeypatch.setenv(cukernel.COMPILER_ENV, "nvcc")
+    again, info2 = cukernel.ptx(src, "90")
+    assert again == built and info2["cached"] and info2["key"] == info["key"]
+    with pytest.raises(cukernel.CudaCompilerError, match="no nvcc found"):
+        cukernel.ptx(src + " ", "90")
+    monkeypatch.setenv(cukernel.COMPILER_ENV, "clang")
+    with pytest.raises(ValueError, match="nvcc' or 'nvrtc"):
+        cukernel.compiler()
+
+
 def test_ptx_declares_the_oldest_isa_its_target_accepts():
     """PTX from a newer compiler than jaxlib's ptxas declares the oldest ISA
     version of its target; older declarations and the code stay as they are."""
