@@ -383,6 +383,17 @@ class StepSource:
     def delay_addr(self, j: int, k: int) -> str:
         return f"{self.DELAY[j]} + ((size_t)sl{j} * {self.dsz[j]} + {k}) * Bp + b"
 
+    def copy_delays(self) -> list[str]:
+        """Statements that copy walker ``b``'s delay lines from ``bl_in``,
+        ``bm_in``, ``bs_in`` to outputs that do not alias them (the CUDA
+        kernels' outputs may or may not)."""
+        out = []
+        for j, name in enumerate(self.DELAY):
+            out += [f"if ({name} != {name}_in)",
+                    f"  for (int64_t k = 0; k < {self.dlen[j] * self.dsz[j]}; k++) "
+                    f"{name}[k * Bp + b] = {name}_in[k * Bp + b];"]
+        return out
+
     def head(self) -> list[str]:
         """The step index and the delay-line slots of loop iteration ``t``."""
         return (["const int32_t step = i0 + t;"]

@@ -21,9 +21,9 @@ class UserError(Exception):
 _STEP_KERNELS = ("auto", "on", "off", "c", "cuda", "triton")  # optimize.STEP_KERNEL_MODES
 _STEP_KERNEL_HELP = ("evaluate with a step kernel: c (CPU), cuda or triton (GPU), on, off, "
                      "or auto (default: with the fused pipeline, the C kernel on CPUs where a "
-                     "C compiler is found; on GPUs the host's C kernel for up to 64 walkers "
-                     "per host core, else the Triton kernel for at most 128 walkers per "
-                     "device)")
+                     "C compiler is found; on GPUs the host's C kernel for up to 32 walkers "
+                     "per host core, else the CUDA kernel where nvcc or NVRTC is found, "
+                     "else the Triton kernel for at most 128 walkers per device)")
 
 
 def _positive(name):

@@ -221,16 +221,12 @@ def emit_source(plan: kernel.StepPlan, num_warps: int = 1, split: int = 1) -> tu
                                        max_shared=MAX_SHARED_BYTES)
         return src, st.n_ops
     st = ckernel.StepSource(plan, CudaEmitter())
-    bufs = ("bl", "bm", "bs")
     out = [_PRELUDE, f"#define TPB {32 * num_warps}"]
     out.append(_SIGNATURE)
     out.append("  const int64_t b = (int64_t)blockIdx.x * blockDim.x + threadIdx.x;")
     out.append("  if (b >= Bp) return;")
     out.append("  const int32_t i0 = i0p[0];")
-    for j, name in enumerate(bufs):  # outputs that do not alias their inputs
-        out.append(f"  if ({name} != {name}_in)\n"
-                   f"    for (int64_t k = 0; k < {st.dlen[j] * st.dsz[j]}; k++) "
-                   f"{name}[k * Bp + b] = {name}_in[k * Bp + b];")
+    out += ["  " + ln for ln in st.copy_delays()]
     out += ["  " + ln for ln in st.body(f_in="f_in", i_in="i_in")]
     out.append("}")
     out.append(_HOST_DRIVER)

@@ -280,8 +280,9 @@ def emit_kernel(st, n_warps: int, prelude: str, signature: str, host_driver: str
     schedule (``options`` as :func:`schedule`). ``prelude``, ``signature``
     (the kernel's declaration up to its opening brace, arguments as
     :func:`reflex_mjx.cukernel.emit_source`'s kernel) and ``host_driver`` are
-    the CUDA kernel's pieces; ``Bp`` must be a multiple of 32. The source defines ``SMEM_BYTES``, the dynamic shared memory that a
-    block needs; more than ``max_shared`` is refused."""
+    the CUDA kernel's pieces; ``Bp`` must be a multiple of 32. The source
+    defines ``SMEM_BYTES``, the dynamic shared memory that a block needs; more
+    than ``max_shared`` is refused."""
     sch = schedule(st.lines, [v.name for v in st.f_new], [v.name for v in st.i_new],
                    [[v.name for v in w] for w in st.writes],
                    lambda j, k, t: f"stf({st.delay_addr(j, k)}, {t});", n_warps, **options)
@@ -337,10 +338,7 @@ def emit_kernel(st, n_warps: int, prelude: str, signature: str, host_driver: str
     out.append(f"  for (int32_t k = wp; k < {npar}; k += {K}) "
                "PS[k * 32 + lane] = ldf(P + (size_t)k * Bp + b);")
     out.append("  if (wp == 0) {")
-    for j, name in enumerate(st.DELAY):  # outputs that do not alias their inputs
-        out.append(f"    if ({name} != {name}_in)\n"
-                   f"      for (int64_t k = 0; k < {st.dlen[j] * st.dsz[j]}; k++) "
-                   f"{name}[k * Bp + b] = {name}_in[k * Bp + b];")
+    out += ["    " + ln for ln in st.copy_delays()]
     for t, s in sch.shared_state.items():
         _, ld, _, col_in, _ = _column(t)
         out.append(f"    {_shared(t, s)} = {ld}({col_in});")
@@ -360,8 +358,10 @@ def _column(t: str) -> tuple[str, str, str, str, str]:
     """State variable ``t`` ("s3", "si1"): its C type, load and store, and its
     column of the input and of the output arrays (walker ``b``)."""
     if t.startswith("si"):
-        return "vi", "ldi", "sti", f"i_in + (size_t){t[2:]} * Bp + b", f"iv + (size_t){t[2:]} * Bp + b"
-    return "vf", "ldf", "stf", f"f_in + (size_t){t[1:]} * Bp + b", f"f + (size_t){t[1:]} * Bp + b"
+        k = t[2:]
+        return "vi", "ldi", "sti", f"i_in + (size_t){k} * Bp + b", f"iv + (size_t){k} * Bp + b"
+    k = t[1:]
+    return "vf", "ldf", "stf", f"f_in + (size_t){k} * Bp + b", f"f + (size_t){k} * Bp + b"
 
 
 def _shared(t: str, slot: int) -> str:
