@@ -8,7 +8,7 @@ population, and whether the fall decisions agree. Walker 0 is the shipped gait
 unperturbed (its summary is printed on every kernel line).
 
 usage: python benchmarks/gpu_kernel.py --batch 64 4096 --duration 20 [--check]
-       [--kernel triton|cuda|c|auto] [--block 1] [--warps 1] [--split 1]
+       [--kernel triton|cuda|c|auto] [--block 1] [--warps 1] [--split K ...]
        [--steps-per-call 2000] [--xla]
        [--nvcc-flags "-prec-div=false"]
 

@@ -208,8 +208,8 @@ def check_step_kernel_mode(mode: str) -> None:
         raise ValueError(f"step_kernel must be one of {STEP_KERNEL_MODES}, got {mode!r}")
 
 
-# "auto" uses the GPU step kernel up to this many walkers per device. On an H100
-# it beats the XLA step at 16-128 walkers: 122 us per step at 16-64 against 160,
+# where the CUDA kernel cannot be built, "auto" uses the Triton step kernel up to
+# this many walkers per device. On an H100 it beats the XLA step at 16-128 walkers: 122 us per step at 16-64 against 160,
 # and 148 us at 128. It is slower from 256 on: 283 us at 256, 4.5x slower at 1024
 # (benchmarks/RESULTS.md). The CPU step kernel (compiled C) has no such limit.
 STEP_KERNEL_AUTO_MAX_BATCH = 128
