@@ -116,6 +116,15 @@ def _simulate_and_write(args, report: bool):
         from reflex_mjx import report as report_lib
 
         report_lib.make_report(res.record, cfg, out, summary)
+    if getattr(args, "video", None):
+        from reflex_mjx import video
+
+        try:
+            path = video.write_video(args.video, res.record,
+                                     max_seconds=args.video_seconds)
+        except video.VideoError as e:
+            raise UserError(str(e)) from None
+        print(f"video -> {path}", file=sys.stderr)
     return summary, out
 
 
@@ -291,6 +300,13 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                        help="model option, e.g. reflex.glu_factor=0.7")
         p.add_argument("--out", default="results/simulate", help="output directory")
+        p.add_argument("--video", default=None, metavar="FILE",
+                       help="also write a video (.gif, or .mp4 with imageio-ffmpeg) of "
+                            "the walker from the side and the front (MuJoCo renderer; "
+                            "MUJOCO_GL=egl on headless machines)")
+        p.add_argument("--video-seconds", dest="video_seconds",
+                       type=_positive("video-seconds"), default=None,
+                       help="only the last S seconds of the walk in the video")
 
     p = sub.add_parser("simulate", help="simulate one walker, write summary/GRF/plots")
     sim_args(p)

@@ -68,10 +68,22 @@ class ContactOptions:
       smooth_width: 0 = exact hybrid law. > 0: sliding direction
         v_t / sqrt(|v_t|^2 + w^2) with w in m/s and depth softplus-smoothed over
         w * 1e-2 m (for gradient studies only).
+      legs: contact between the two legs (not in SG2013, whose legs pass through
+        each other): "none" (the seed's model) or "ankles" (the ankles are
+        spheres that push each other apart, :func:`leg_force`).
+      leg_distance: ankle-centre distance at which the ankles touch [m] (0.08:
+        about two malleolar half-widths plus soft tissue).
+      leg_stiffness, leg_damping: the ankle contact's spring [N/m] and damper
+        [N s/m] (2e4 and 200: 1 cm of overlap carries 200 N; damping ratio
+        about 0.5 for the 2 kg of a foot and shank).
     """
 
     stick_clamp: bool = static_field(default=True)
     smooth_width: float = static_field(default=0.0)
+    legs: str = static_field(default="none")
+    leg_distance: float = static_field(default=0.08)
+    leg_stiffness: float = static_field(default=2.0e4)
+    leg_damping: float = static_field(default=200.0)
 
 
 @struct
@@ -151,6 +163,34 @@ def safe_norm(x: Array, axis: int = -1) -> tuple[Array, Array]:
     n = jnp.where(nz, n, 0.0)
     unit = x / jnp.where(nz, n, 1.0)
     return n[..., 0], unit
+
+
+def leg_force(p_ankle: Array, v_ankle: Array, opts: ContactOptions) -> Array:
+    """Force between the two ankles (spheres, ``opts.legs == "ankles"``).
+
+    F = max(0, k pen + c dpen/dt) along the line between the ankle centres while
+    pen = leg_distance - |p_l - p_r| > 0; equal and opposite on the two legs.
+
+    Args:
+      p_ankle, v_ankle: (2, 3) world positions and velocities of the left and
+        right ankle joints [m, m/s].
+      opts: contact options.
+
+    Returns:
+      (2, 3) force on each leg at its ankle [N] (zeros for ``legs="none"``).
+    """
+    if opts.legs == "none":
+        return jnp.zeros_like(p_ankle)
+    if opts.legs != "ankles":
+        raise ValueError(f"unknown contact.legs option {opts.legs!r} (none, ankles)")
+    dist, unit = safe_norm(p_ankle[0] - p_ankle[1])
+    pen = opts.leg_distance - dist
+    pen_rate = -jnp.sum((v_ankle[0] - v_ankle[1]) * unit)
+    mag = jnp.where(pen > 0.0,
+                    jnp.maximum(opts.leg_stiffness * pen + opts.leg_damping * pen_rate, 0.0),
+                    0.0)
+    f = mag * unit
+    return jnp.stack([f, -f])
 
 
 def init_state(p_virtual: Array) -> ContactState:

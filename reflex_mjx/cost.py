@@ -6,6 +6,17 @@
 
 with C_E = E_M / (m d) the muscle energy per body mass and distance.
 A non-finite result is replaced by the worst fall cost 2 c_L (NaN never wins).
+
+Search shaping (not in SG2013; all weights 0 by default, i.e. the paper's cost):
+gait measures in the manner of SCONE's, each the time average over the walked
+time of a per-step rate (:func:`shaping_rates`), weighted and added to the
+steady and the non-steady branches (capped at ``shaping_cap`` so that the
+branch order of eq. (6) is kept):
+
+    grf:   sum over feet of max(0, F_z / (m g) - grf_max_bw)              [BW]
+    stop:  sum over joints of the joint-stop torque magnitude |tau_lim|   [N m]
+    width: max(0, min_width - lateral ankle gap in the heading frame)     [m]
+    trunk: trunk roll and pitch rates squared                         [rad^2/s^2]
 """
 
 from __future__ import annotations
@@ -35,6 +46,52 @@ class CostConfig:
     v_target: tuple = static_field(default=(1.3, 0.0))
     min_distance: float = static_field(default=0.1)
     fall_measure: str = static_field(default="time")
+    w_grf: float = static_field(default=0.0)
+    grf_max_bw: float = static_field(default=1.3)
+    w_stop: float = static_field(default=0.0)
+    w_width: float = static_field(default=0.0)
+    min_width: float = static_field(default=0.05)
+    w_trunk: float = static_field(default=0.0)
+    shaping_cap: float = static_field(default=50.0)
+
+
+SHAPING_TERMS = ("grf", "stop", "width", "trunk")
+
+
+def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: Array,
+                  body_weight: float, cfg: CostConfig = CostConfig()) -> Array:
+    """Per-step rates of the search-shaping measures, in :data:`SHAPING_TERMS` order.
+
+    Args:
+      fz: (2,) vertical GRF per foot [N].
+      stop_torque: (...,) joint-stop torque magnitudes [N m] (summed).
+      ankle_gap: () lateral distance of the left ankle from the right one in the
+        heading frame, + when the left ankle is to the left [m].
+      trunk_rates: (2,) trunk pitch and roll rates [rad/s].
+      body_weight: m g [N].
+
+    Returns:
+      (4,) rates (the cost averages them over the walked time).
+    """
+    grf = jnp.sum(jnp.maximum(fz / body_weight - cfg.grf_max_bw, 0.0))
+    stop = jnp.sum(stop_torque)
+    width = jnp.maximum(cfg.min_width - ankle_gap, 0.0)
+    trunk = jnp.sum(trunk_rates**2)
+    return jnp.stack([grf, stop, width, trunk])
+
+
+def shaping_penalty(integrals: Array, t_walk: Array, cfg: CostConfig = CostConfig()
+                    ) -> Array:
+    """Weighted time averages of the shaping rates (``integrals`` = their time
+    integrals over the walked time), capped at ``cfg.shaping_cap``."""
+    w = jnp.asarray([cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk], integrals.dtype)
+    mean = integrals / jnp.maximum(t_walk, 1e-3)
+    return jnp.minimum(jnp.sum(w * mean), cfg.shaping_cap)
+
+
+def shaping_enabled(cfg: CostConfig) -> bool:
+    """True when any shaping weight is non-zero."""
+    return any(w != 0.0 for w in (cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk))
 
 
 def cost_of_transport(energy: Array, mass: float, distance: Array,
@@ -45,7 +102,8 @@ def cost_of_transport(energy: Array, mass: float, distance: Array,
 
 def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Array,
           energy: Array, distance: Array, mass: float, cfg: CostConfig = CostConfig(),
-          displacement: Array | None = None) -> tuple[Array, dict]:
+          displacement: Array | None = None, shaping: Array | None = None
+          ) -> tuple[Array, dict]:
     """Eq. (6) from rollout summaries.
 
     Args:
@@ -55,6 +113,8 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
       energy: E_M [J]; distance: horizontal COM distance [m]; mass: [kg].
       displacement: (2,) horizontal COM displacement [m] (needed for
         ``fall_measure="progress"``).
+      shaping: () search-shaping penalty (:func:`shaping_penalty`), added to the
+        steady and non-steady branches; None = 0.
 
     Returns:
       (J, terms) with the branch values in ``terms``.
@@ -73,8 +133,9 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
     else:
         raise ValueError(f"unknown fall_measure {cfg.fall_measure!r}")
     j_fall = 2.0 * cfg.c_l - walked
-    j_unsteady = cfg.c_l + d_steady
-    j_steady = cfg.c1 * v_err + cfg.c2 * c_e
+    pen = 0.0 if shaping is None else shaping
+    j_unsteady = cfg.c_l + d_steady + pen
+    j_steady = cfg.c1 * v_err + cfg.c2 * c_e + pen
     j = jnp.where(fell, j_fall, jnp.where(steady, j_steady, j_unsteady))
     j = jnp.where(jnp.isfinite(j), j, 2.0 * cfg.c_l)
-    return j, {"cot": c_e, "v_err": v_err}
+    return j, {"cot": c_e, "v_err": v_err, "shaping": jnp.asarray(pen, j.dtype)}

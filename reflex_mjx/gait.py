@@ -54,8 +54,10 @@ def alive_record(record) -> dict:
     """
     alive = np.asarray(record.alive, float).reshape(-1) > 0.5
     n = int(np.argmin(alive)) if not alive.all() else alive.size
-    names = ("t", "qpos", "qvel", "com", "grf", "stim", "act", "force", "power")
-    return {k: np.asarray(getattr(record, k), float)[:n] for k in names}
+    names = ("t", "qpos", "qvel", "com", "grf", "stim", "act", "force", "power",
+             "power_parts", "tau_lim")
+    return {k: np.asarray(getattr(record, k), float)[:n] for k in names
+            if getattr(record, k, None) is not None}
 
 
 @functools.lru_cache(maxsize=1)
@@ -407,10 +409,65 @@ def metrics(record, cfg=None, threshold: float = FZ_THRESHOLD) -> dict:
     if len(sel_strides) < 2:
         notes.append(f"only {len(sel_strides)} complete stride(s)")
     _steps(out, ev, t, r, t0)
-    out.update(_grf_peaks(stance_phase_curves(record, threshold=threshold)))
+    curves = stance_phase_curves(record, threshold=threshold)
+    out.update(_grf_peaks(curves))
+    _lab_metrics(out, ev, t, r, sel_strides, curves,
+                 gait_cycle_curves(record, threshold=threshold))
     if notes:
         out["gait_note"] = "; ".join(notes)
     return out
+
+
+LAB_KEYS = ("min_lateral_ankle_gap_m", "mean_min_lateral_ankle_gap_m",
+            "ml_medial_fraction", "knee_stop_fraction", "joint_stop_fraction",
+            "joint_angle_ranges_rad", "cot_gross_J_per_kg_m", "energy_by_muscle",
+            "grf_vertical_corr", "grf_vertical_rmse_bw", "grf_ap_corr", "grf_ap_rmse_bw",
+            "grf_ml_corr", "grf_ml_rmse_bw", "joint_angle_corr", "joint_angle_rmse_rad")
+
+
+def _lab_metrics(out: dict, ev: dict, t, r, sel_strides, curves, cycle) -> None:
+    """Foot placement, joint angles and stops, energy by muscle, agreement with the
+    human curves (:mod:`reflex_mjx.gaitlab`), merged into ``out``."""
+    from reflex_mjx import gaitlab, report  # report: the human reference curves
+
+    out.update({k: None for k in LAB_KEYS})
+    if not sel_strides:
+        return
+    t_a = min(x["hs"] for x in sel_strides)
+    t_b = max(x["end"] for x in sel_strides)
+    window = (t >= t_a) & (t <= t_b)
+    q = r["qpos"]
+    ankles = site_positions(q, ("ankle_l", "ankle_r"))
+    gap = gaitlab.lateral_ankle_gap(ankles, heading(q))
+    out["min_lateral_ankle_gap_m"], out["mean_min_lateral_ankle_gap_m"] = (
+        gaitlab.min_gap_in_single_support(gap, ev["on"], window))
+    stops = gaitlab.stop_fractions(q, window)
+    out["joint_stop_fraction"] = stops
+    out["knee_stop_fraction"] = stops["knee"]
+    mean_c = gaitlab.mean_stance_curves(curves)
+    human = report.human_stance_grf(n=curves["pct"].size)
+    if mean_c is not None:
+        out["ml_medial_fraction"] = gaitlab.grf_features(
+            mean_c["pct"], mean_c["fz"], mean_c["fx"], mean_c["ml"])["ml_medial_fraction"]
+        for key, name in (("fz", "vertical"), ("fx", "ap"), ("ml", "ml")):
+            out[f"grf_{name}_corr"], out[f"grf_{name}_rmse_bw"] = gaitlab.curve_agreement(
+                mean_c[key], human[key])
+    legs = [cycle[n]["angles"] for n in constants.SIDE_NAMES if cycle[n]["n"] > 0]
+    if legs:
+        ang = np.mean(legs, axis=0)  # (n, 4)
+        out["joint_angle_ranges_rad"] = gaitlab.angle_ranges(ang)
+        hum = report.human_cycle_angles(n=ang.shape[0])
+        corr, rmse = {}, {}
+        for k, a in enumerate(gaitlab.ANGLES):
+            corr[a], rmse[a] = gaitlab.curve_agreement(ang[:, k], hum[a])
+        out["joint_angle_corr"], out["joint_angle_rmse_rad"] = corr, rmse
+    m = window
+    dist = float(np.linalg.norm(r["com"][m][-1, :2] - r["com"][m][0, :2])) if m.any() else 0
+    if "power_parts" in r:
+        out["energy_by_muscle"] = gaitlab.energy_by_muscle(t, r["power_parts"], window,
+                                                           BODY_MASS, dist)
+    out["cot_gross_J_per_kg_m"] = gaitlab.gross_cot(out.get("cot_steady_J_per_kg_m"),
+                                                    out.get("gait_speed_mps"))
 
 
 def _cot(t, r, t_a, t_b) -> float | None:
@@ -451,36 +508,30 @@ def _steps(out: dict, ev: dict, t, r, t0: float) -> None:
 
 
 def _grf_peaks(curves: dict | None) -> dict:
-    """Peaks of the mean stance-phase GRF of both feet (BW) and of |mz| [N m]."""
-    keys = ("vgrf_first_peak_bw", "vgrf_trough_bw", "vgrf_second_peak_bw",
-            "ap_braking_peak_bw", "ap_propulsive_peak_bw", "ml_medial_peak_bw",
-            "ml_lateral_peak_bw", "free_moment_peak_nm")
-    res = {k: None for k in keys}
-    if curves is None:
-        return res
-    sides = [curves[n] for n in constants.SIDE_NAMES if curves[n]["n"] > 0]
-    if not sides:
-        return res
-    w = np.array([c["n"] for c in sides], float)
+    """Phase-wise features of the mean stance GRF of both feet
+    (:func:`reflex_mjx.gaitlab.grf_features`) [BW], the ML peaks [BW] and the peak
+    free moment in the feet's mirrored frames [N m]. The older keys
+    vgrf_first_peak_bw, vgrf_trough_bw, vgrf_second_peak_bw hold the loading
+    peak, the mid-stance trough and the push-off peak."""
+    from reflex_mjx import gaitlab
 
-    def mean(key):
-        acc = [c[key] * wi for c, wi in zip(sides, w, strict=True)]
-        return np.sum(acc, axis=0) / w.sum()
-
-    fz, fx, ml, mz = mean("fz"), mean("fx"), mean("ml"), mean("mz")
-    pct = curves["pct"]
-    h1 = pct <= 50
-    i1 = int(np.argmax(np.where(h1, fz, -np.inf)))
-    i2 = int(np.argmax(np.where(~h1, fz, -np.inf)))
-    res["vgrf_first_peak_bw"] = _f(fz[i1])
-    res["vgrf_second_peak_bw"] = _f(fz[i2])
-    if i2 > i1 + 1:
-        res["vgrf_trough_bw"] = _f(fz[i1:i2 + 1].min())
-    res["ap_braking_peak_bw"] = _f(fx.min())
-    res["ap_propulsive_peak_bw"] = _f(fx.max())
-    res["ml_medial_peak_bw"] = _f(ml.max())
-    res["ml_lateral_peak_bw"] = _f(ml.min())
-    res["free_moment_peak_nm"] = _f(np.abs(mz).max())
+    feats = gaitlab.grf_features(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+    res = {k: None for k in ("vgrf_first_peak_bw", "vgrf_trough_bw", "vgrf_second_peak_bw",
+                             "ml_medial_peak_bw", "ml_lateral_peak_bw",
+                             "free_moment_peak_nm")}
+    res.update({k: v for k, v in feats.items() if k != "ml_medial_fraction"})
+    c = gaitlab.mean_stance_curves(curves) if curves is not None else None
+    if c is None:
+        return res
+    feats = gaitlab.grf_features(c["pct"], c["fz"], c["fx"], c["ml"])
+    feats.pop("ml_medial_fraction")
+    res.update(feats)
+    res["vgrf_first_peak_bw"] = feats["vgrf_loading_peak_bw"]
+    res["vgrf_trough_bw"] = feats["vgrf_midstance_trough_bw"]
+    res["vgrf_second_peak_bw"] = feats["vgrf_pushoff_peak_bw"]
+    res["ml_medial_peak_bw"] = _f(c["ml"].max())
+    res["ml_lateral_peak_bw"] = _f(c["ml"].min())
+    res["free_moment_peak_nm"] = gaitlab.free_moment_peak(c["mz_m"])
     return res
 
 
@@ -553,6 +604,8 @@ def gait_cycle_curves(record, n: int = 101, threshold: float = FZ_THRESHOLD) -> 
       ``toe_off_pct`` (mean toe-off [% cycle] or None) and ``strides``
       ([(start, end)] used) [s].
     """
+    from reflex_mjx import gaitlab
+
     ev = events(record, threshold)
     t = ev["t"]
     r = ev["rec"]
@@ -563,6 +616,10 @@ def gait_cycle_curves(record, n: int = 101, threshold: float = FZ_THRESHOLD) -> 
             st = [x for x, m in zip(st, steady_selection([x["hs"] for x in st], t[0]),
                                     strict=True) if m]
         d = {"n": len(st), "strides": [(x["hs"], x["end"]) for x in st]}
+        ang = gaitlab.clinical_angles(r["qpos"])[:, s] if t.size else np.zeros((0, 4))
+        c = np.array([_resample(t, ang, x["hs"], x["end"], n) for x in st])
+        d["angles"] = c.mean(0) if len(st) else np.full((n, 4), np.nan)
+        d["angles_sd"] = c.std(0) if len(st) else np.full((n, 4), np.nan)
         for key in ("stim", "act"):
             c = np.array([_resample(t, r[key][:, s], x["hs"], x["end"], n) for x in st])
             d[key] = c.mean(0) if len(st) else np.full((n, 9), np.nan)

@@ -108,6 +108,19 @@ def human_stance_grf(n: int = 101, ref_dir: Path | None = None) -> dict:
             "ml": np.interp(pg, pct, d["grf_ml_bw"])}
 
 
+def human_cycle_angles(n: int = 101, ref_dir: Path | None = None) -> dict:
+    """Fukuchi 2018 joint angles over the gait cycle [rad], keyed by
+    :data:`reflex_mjx.gaitlab.ANGLES` (hip flexion, hip adduction, knee flexion,
+    ankle dorsiflexion, + as named), resampled to ``n`` points, plus ``pct``."""
+    d = load_fukuchi(ref_dir)
+    pct = d["pct_gait_cycle"]
+    ps = np.linspace(0.0, 100.0, n)
+    out = {"pct": ps}
+    for a in ("hip_flexion", "hip_adduction", "knee_flexion", "ankle_dorsiflexion"):
+        out[a] = np.radians(np.interp(ps, pct, d[a + "_deg"]))
+    return out
+
+
 def _norm_rows(normative: list[dict], quantity: str) -> list[dict]:
     return [r for r in normative if r["quantity"] == quantity]
 
@@ -429,6 +442,7 @@ def _human(r: dict) -> str:
 
 
 # (label, metrics key, scale, digits, unit, normative quantities)
+_DEG = 180.0 / math.pi
 TABLE = (
     ("cadence", "cadence_steps_per_min", 1.0, 1, "steps/min", ("cadence",)),
     ("stride time", "stride_time_s", 1.0, 2, "s", ("stride_time",)),
@@ -436,26 +450,79 @@ TABLE = (
     ("gait speed (stride length / time)", "gait_speed_mps", 1.0, 2, "m/s",
      ("speed_min_gross_cot",)),
     ("step width", "step_width_m", 100.0, 1, "cm", ("step_width",)),
+    ("min lateral ankle gap, single support", "min_lateral_ankle_gap_m", 100.0, 1, "cm",
+     ()),
     ("stance / toe-off", "toe_off_pct", 1.0, 1, "% gait cycle",
      ("toe_off", "stance_fraction_textbook")),
     ("double support", "double_support_fraction", 100.0, 1, "% gait cycle",
      ("total_double_support",)),
-    ("vGRF first peak", "vgrf_first_peak_bw", 1.0, 2, "BW", ("vgrf_first_peak",)),
-    ("vGRF mid-stance trough", "vgrf_trough_bw", 1.0, 2, "BW",
+    ("vGRF impact transient (0-5 % stance)", "vgrf_impact_bw", 1.0, 2, "BW", ()),
+    ("vGRF loading-response peak", "vgrf_loading_peak_bw", 1.0, 2, "BW",
+     ("vgrf_first_peak",)),
+    ("vGRF mid-stance trough", "vgrf_midstance_trough_bw", 1.0, 2, "BW",
      ("vgrf_midstance_trough",)),
-    ("vGRF second peak", "vgrf_second_peak_bw", 1.0, 2, "BW", ("vgrf_second_peak",)),
+    ("vGRF push-off peak", "vgrf_pushoff_peak_bw", 1.0, 2, "BW", ("vgrf_second_peak",)),
     ("AP braking peak", "ap_braking_peak_bw", 1.0, 3, "BW", ("ap_braking_peak",)),
     ("AP propulsive peak", "ap_propulsive_peak_bw", 1.0, 3, "BW",
      ("ap_propulsive_peak",)),
     ("ML medial peak", "ml_medial_peak_bw", 1.0, 3, "BW",
      ("ml_medial_peak_early", "ml_medial_peak_late")),
     ("ML lateral peak", "ml_lateral_peak_bw", 1.0, 3, "BW", ("ml_lateral_transient",)),
-    ("free moment peak (abs.)", "free_moment_peak_nm", 1.0, 1, "N m",
+    ("ML GRF medial, part of stance", "ml_medial_fraction", 100.0, 0, "%", ()),
+    ("free moment peak (abs., mirrored per foot)", "free_moment_peak_nm", 1.0, 1, "N m",
      ("free_moment_peak", "free_moment_peak_scaled_80kg_1p8m")),
+    ("hip flexion max", "hip_flexion_max", _DEG, 1, "deg", ("hip_flexion_max",)),
+    ("hip extension max", "hip_extension_max", _DEG, 1, "deg", ("hip_extension_max",)),
+    ("hip adduction peak", "hip_adduction_peak", _DEG, 1, "deg", ("hip_adduction_peak",)),
+    ("hip abduction peak", "hip_abduction_peak", _DEG, 1, "deg", ("hip_abduction_peak",)),
+    ("knee swing flexion peak", "knee_swing_flexion_peak", _DEG, 1, "deg",
+     ("knee_swing_flexion_peak",)),
+    ("ankle dorsiflexion peak", "ankle_dorsiflexion_peak", _DEG, 1, "deg",
+     ("ankle_dorsiflexion_peak",)),
+    ("ankle plantarflexion peak", "ankle_plantarflexion_peak", _DEG, 1, "deg",
+     ("ankle_plantarflexion_peak",)),
+    ("knee in its hyperextension stop", "knee_stop_fraction", 100.0, 1, "% of time", ()),
     ("cost of transport, steady strides (muscle)", "cot_steady_J_per_kg_m", 1.0, 2,
-     "J/(kg m)", ("net_cost_of_transport", "gross_cost_of_transport")),
+     "J/(kg m)", ("net_cost_of_transport",)),
+    ("cost of transport + 1.2 W/kg basal", "cot_gross_J_per_kg_m", 1.0, 2, "J/(kg m)",
+     ("gross_cost_of_transport",)),
     ("cost of transport, whole run (muscle)", "cot_J_per_kg_m", 1.0, 2, "J/(kg m)", ()),
 )
+
+
+def angle_extremes(m: dict) -> dict:
+    """Joint-angle extremes [rad] named as in normative_scalars.csv, from
+    ``joint_angle_ranges_rad`` of the gait metrics."""
+    rng = m.get("joint_angle_ranges_rad") or {}
+    out = {}
+    for key, (a, i) in {"hip_flexion_max": ("hip_flexion", 1),
+                        "hip_extension_max": ("hip_flexion", 0),
+                        "hip_adduction_peak": ("hip_adduction", 1),
+                        "hip_abduction_peak": ("hip_adduction", 0),
+                        "knee_swing_flexion_peak": ("knee_flexion", 1),
+                        "ankle_dorsiflexion_peak": ("ankle_dorsiflexion", 1),
+                        "ankle_plantarflexion_peak": ("ankle_dorsiflexion", 0)}.items():
+        out[key] = rng[a][i] if a in rng and rng[a] else None
+    return out
+
+
+def within_2sd(value: float | None, row: dict, scale: float = 1.0) -> str:
+    """'yes'/'no' when the model value (times ``scale``, in the row's unit) lies
+    within the human mean +- 2 SD (or inside a stated band); '' otherwise."""
+    if value is None:
+        return ""
+    v = float(value) * scale
+    sd = _sd(row["spread"])
+    mean = _first_float(row["value"])
+    band = re.match(r"\s*band\s+(-?[\d.]+)\s*-\s*(-?[\d.]+)", row["spread"])
+    rng = re.match(r"\s*(-?[\d.]+)\s*-\s*(-?[\d.]+)\s*$", row["value"])
+    if sd is not None and mean is not None:
+        return "yes" if abs(v - mean) <= 2 * sd else "no"
+    if band:
+        return "yes" if float(band.group(1)) <= v <= float(band.group(2)) else "no"
+    if rng:
+        return "yes" if float(rng.group(1)) <= v <= float(rng.group(2)) else "no"
+    return ""
 
 
 def metrics_markdown(m: dict, summary: dict, normative: list[dict]) -> str:
@@ -484,20 +551,48 @@ def metrics_markdown(m: dict, summary: dict, normative: list[dict]) -> str:
          "2 s, or else the first 2 strides, only when at least 2 strides per foot "
          "remain)."),
         "",
-        "| quantity | model | human | unit | human condition | source (evidence) |",
-        "|---|---|---|---|---|---|"]
+        "| quantity | model | human | unit | within 2 SD | human condition | "
+        "source (evidence) |",
+        "|---|---|---|---|---|---|---|"]
+    ext = angle_extremes(m)
     for label, key, scale, nd, unit, quantities in TABLE:
-        val = m.get(key, summary.get(key))
+        val = ext[key] if key in ext else m.get(key, summary.get(key))
         model = _fmt(val, scale, nd)
         rows = [r for q in quantities for r in _norm_rows(normative, q)]
         if not rows:
-            lines.append(f"| {label} | {model} | \u2014 | {unit} | | |")
+            lines.append(f"| {label} | {model} | \u2014 | {unit} | | | |")
         for i, r in enumerate(rows):
             lab, mod = (label, model) if i == 0 else ("", "")
             hu = r["unit"] if r["unit"] else unit
-            cells = (lab, mod, _human(r), hu, r["condition"],
+            # the table's unit is the row's unit except cm / % rows given in m / 1
+            ok = within_2sd(val, r, scale)
+            cells = (lab, mod, _human(r), hu, ok, r["condition"],
                      f"{r['source']} ({r['evidence']})")
             lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    lines += ["", "Agreement with the human mean curves (Fukuchi 2018, 1.2 m/s; "
+              "stance-phase GRF over the whole stance, impact included; joint angles "
+              "over the gait cycle):", "",
+              "| curve | correlation r | RMSE |", "|---|---|---|"]
+    for lab, kr, ke, sc, u in (("vertical GRF", "grf_vertical_corr",
+                                "grf_vertical_rmse_bw", 1.0, "BW"),
+                               ("fore-aft GRF", "grf_ap_corr", "grf_ap_rmse_bw", 1.0, "BW"),
+                               ("medio-lateral GRF", "grf_ml_corr", "grf_ml_rmse_bw", 1.0,
+                                "BW")):
+        lines.append(f"| {lab} | {_fmt(m.get(kr))} | {_fmt(m.get(ke), sc, 3)} {u} |")
+    for a in ("hip_flexion", "hip_adduction", "knee_flexion", "ankle_dorsiflexion"):
+        r = (m.get("joint_angle_corr") or {}).get(a)
+        e = (m.get("joint_angle_rmse_rad") or {}).get(a)
+        lines.append(f"| {a.replace('_', ' ')} | {_fmt(r)} | {_fmt(e, _DEG, 1)} deg |")
+    eb = m.get("energy_by_muscle")
+    if eb:
+        parts = ("activation_maintenance", "shortening", "lengthening", "work", "total")
+        lines += ["", "Muscle energy over the analysed strides per body mass and distance "
+                  "[J/(kg m)] (Umberger 2003 parts, both legs):", "",
+                  "| muscle | " + " | ".join(p.replace("_", "/") for p in parts) + " |",
+                  "|---" * (len(parts) + 1) + "|"]
+        for mus in (*constants.MUSCLES, "all"):
+            lines.append(f"| {mus} | " + " | ".join(_fmt(eb[mus][p]) for p in parts)
+                         + " |")
     lines += [
         "",
         ("Definitions: events from the vertical GRF of each foot (heel strike: rising "
@@ -536,16 +631,22 @@ def make_report(record, cfg, out_dir, summary: dict | None = None) -> list[Path]
         gait metrics are computed when missing. Not modified.
 
     Returns:
-      Paths of report_grf.png, report_snapshots.png, report_stim.png and
-      report_metrics.md.
+      Paths of report_grf.png, report_snapshots.png, report_views.png (frontal
+      and top views), report_angles.png (joint angles vs. human), report_stim.png
+      and report_metrics.md.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = dict(summary or {})
+    from reflex_mjx import views
+
     m = gait.metrics(record, cfg)
     paths = [
         plot_stance_grf(out / "report_grf.png", record, m, summary),
         plot_snapshots(out / "report_snapshots.png", record, m, summary),
+        views.plot_views(out / "report_views.png", record, m, _status(summary, m)),
+        views.plot_angles(out / "report_angles.png", record, m, human_cycle_angles(),
+                          _status(summary, m)),
         plot_stim(out / "report_stim.png", record, m, summary),
     ]
     md = out / "report_metrics.md"

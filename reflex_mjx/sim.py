@@ -197,6 +197,8 @@ class SimState:
       fall_time: time of the fall [s] (duration if it never fell).
       energy: metabolic energy E_M so far [J].
       com0: (3,) initial COM [m]; h0: initial trunk COM height [m].
+      shaping: (4,) time integrals of the search-shaping rates
+        (:func:`reflex_mjx.cost.shaping_rates`) over the walked time.
     """
 
     data: mjx.Data
@@ -213,6 +215,7 @@ class SimState:
     energy: Array
     com0: Array
     h0: Array
+    shaping: Array
 
 
 # ---------------------------------------------------------------------------
@@ -377,6 +380,7 @@ def init_state(env: Env, pvec: Array, phys: PhysParams) -> SimState:
         energy=z,
         com0=com,
         h0=d.xipos[sp.trunk_body, 2],
+        shaping=jnp.zeros(len(cost.SHAPING_TERMS), dtype),
     )
 
 
@@ -511,6 +515,9 @@ class StepOutput:
         ground normal [N m], force of the ground on the foot (world frame).
       stim, act, force: (2, 9) stimulation, activation, MTU force [N].
       power: () total metabolic power [W].
+      power_parts: (2, 9, 4) metabolic power per muscle split into
+        :data:`reflex_mjx.energy.ENERGY_PARTS` [W].
+      tau_lim: (2, 4) joint-stop torques (paper angles, + increases phi) [N m].
     """
 
     grf: Array
@@ -518,6 +525,8 @@ class StepOutput:
     act: Array
     force: Array
     power: Array
+    power_parts: Array
+    tau_lim: Array
 
 
 def step(env: Env, pvec: Array, phys: PhysParams, s: SimState, i: Array | None = None
@@ -573,6 +582,12 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     p_pts = pv.reshape(2, -1, 3)
     f_foot = jnp.sum(f_pts, axis=1)  # (2, 3) at the feet's COMs
     tau_foot = jnp.sum(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), axis=1)
+    ankles = np.array([e[2] for e in sp.edge_sites])  # hip, knee, ankle, heel, ball
+    p_ank, v_ank = _site_vel(d, sp, ankles, feet)
+    if cfg.contact.legs != "none":  # leg-leg contact at the ankles (a foot-body force)
+        f_leg = contact.leg_force(p_ank, v_ank, cfg.contact)
+        f_foot = f_foot + f_leg
+        tau_foot = tau_foot + jnp.cross(p_ank - d.xipos[feet], f_leg)
     xfrc = jnp.zeros((sp.nbody, 6), dtype).at[feet].set(
         jnp.concatenate([f_foot, tau_foot], axis=-1))
 
@@ -604,10 +619,14 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     f_ce = s.muscle.act * mp.f_max * mout.f_l * mout.f_v
     power = jnp.sum(energy.rate(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce, mout.f_l,
                                 f_ce, mp.f_max, mp.l_opt, mp.v_max, cfg.energy))
+    power_parts = energy.rate_parts(stim, s.muscle.act, mout.l_ce_norm, mout.v_ce,
+                                    mout.f_l, f_ce, mp.f_max, mp.l_opt, mp.v_max,
+                                    cfg.energy)  # for records only (kernels drop it)
 
     # ---- joint torques: muscles + soft limits, one conversion to MuJoCo signs
     tau_lim, lim_damping = joints.limit_torque(phi, phid, phys.limits)
     tau_phi = muscle.paper_joint_torques(mout.force, arm) + tau_lim
+    shaping_rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading)
     qfrc = vec.place(constants.NV, constants.QVEL_HINGE0,
                      joints.paper_torque_to_generalized(tau_phi).reshape(-1))
     damping = vec.place(constants.NV, constants.QVEL_HINGE0, lim_damping.reshape(-1))
@@ -636,7 +655,7 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
         data=d, muscle=mstate, contact=cstate, reflex=rstate, buf_long=s.buf_long,
         buf_mid=s.buf_mid, buf_short=s.buf_short, steady=sstate, i=s.i + 1, alive=alive,
         fall_time=s.fall_time + dt * alive, energy=s.energy + dt * power * alive,
-        com0=s.com0, h0=s.h0)
+        com0=s.com0, h0=s.h0, shaping=s.shaping + dt * shaping_rate * alive)
     # a fallen or diverged walker is frozen: its state stops changing (a delay
     # line then gets back the sample it just gave, so only one slot is selected)
     keep = alive > 0.5
@@ -645,8 +664,21 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     writes = (jnp.where(keep, long_s, long_d), jnp.where(keep, mid_s, mid_d),
               jnp.where(keep, short_s, short_d))
     grf = jnp.concatenate([cout.foot_force, cout.foot_moment[:, None]], axis=-1)
-    out = StepOutput(grf=grf, stim=stim, act=s.muscle.act, force=mout.force, power=power)
+    out = StepOutput(grf=grf, stim=stim, act=s.muscle.act, force=mout.force, power=power,
+                     power_parts=power_parts, tau_lim=tau_lim)
     return new, out, writes
+
+
+def _shaping_rates(env: Env, d: mjx.Data, cout: contact.ContactOutput, tau_lim: Array,
+                   p_ankle: Array, heading: Array) -> Array:
+    """The search-shaping rates of this step (:func:`reflex_mjx.cost.shaping_rates`);
+    the joint-stop term is the stops' torque |tau_lim| at the step's start."""
+    left = jnp.stack([-heading[1], heading[0]])
+    gap = vec.dot(p_ankle[0, :2] - p_ankle[1, :2], left)
+    _, dpitch, _, droll, _, _ = _trunk_angles(d, env.spec)
+    return cost.shaping_rates(cout.foot_force[:, 2], jnp.abs(tau_lim), gap,
+                              jnp.stack([dpitch, droll]),
+                              env.spec.total_mass * constants.GRAVITY, env.cfg.cost)
 
 
 # ---------------------------------------------------------------------------
@@ -660,6 +692,8 @@ class Record:
       t: (n,) time [s]; qpos: (n, 15); qvel: (n, 14); com: (n, 3) [m];
       grf: (n, 2, 4) per-foot fx, fy, fz [N], mz [N m] (world frame);
       stim, act, force: (n, 2, 9); power: (n,) [W]; alive: (n,).
+      power_parts: (n, 2, 9, 4) power per muscle and energy part [W].
+      tau_lim: (n, 2, 4) joint-stop torques [N m].
     """
 
     t: Array
@@ -672,13 +706,15 @@ class Record:
     force: Array
     power: Array
     alive: Array
+    power_parts: Array | None = None
+    tau_lim: Array | None = None
 
 
 def _record(s: SimState, out: StepOutput, spec: model.ModelSpec) -> Record:
     d = s.data
     return Record(t=d.time, qpos=d.qpos, qvel=d.qvel, com=_com_of(d, spec), grf=out.grf,
                   stim=out.stim, act=out.act, force=out.force, power=out.power,
-                  alive=s.alive)
+                  alive=s.alive, power_parts=out.power_parts, tau_lim=out.tau_lim)
 
 
 def _com_of(d: mjx.Data, spec: model.ModelSpec) -> Array:
@@ -705,8 +741,11 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
     span = jnp.maximum(t_walk - st.t_steady_start, 1e-3)
     v_avg = (com[:2] - st.com_steady_start) / span
     d_rep = st.d_last if cfg.steady.report == "last" else st.d_min
+    shaping = (cost.shaping_penalty(s.shaping, t_walk, cfg.cost)
+               if cost.shaping_enabled(cfg.cost) else None)
     j, terms = cost.total(fell, t_walk, steady_ok, d_rep, v_avg, s.energy, dist,
-                          env.spec.total_mass, cfg.cost, displacement=disp)
+                          env.spec.total_mass, cfg.cost, displacement=disp,
+                          shaping=shaping)
     return {
         "fell": fell,
         "fall_time_s": jnp.where(fell, t_walk, jnp.nan),
@@ -722,6 +761,8 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
         "v_avg": v_avg,
         "cost": j,
         "final_com": com,
+        "shaping": terms["shaping"],
+        "shaping_means": s.shaping / jnp.maximum(t_walk, 1e-3),
     }
 
 

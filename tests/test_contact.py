@@ -382,3 +382,25 @@ def test_loaded_static_foot_stays_put(block_sim):
     deflection = push / (8 * 0.5 * 8.2e3)  # 8 points of k_x / 2
     assert s[-1] == pytest.approx(deflection, rel=0.1)
     assert -h[-1] == pytest.approx(m * 9.81 / (4 * 81.5e3), rel=0.05)
+
+
+def test_leg_contact_pushes_ankles_apart():
+    from reflex_mjx import contact as c
+
+    opts = c.ContactOptions(legs="ankles", leg_distance=0.08, leg_stiffness=2e4,
+                            leg_damping=200.0)
+    p = jnp.array([[0.0, 0.03, 0.1], [0.0, -0.03, 0.1]])  # 6 cm apart: 2 cm overlap
+    f = c.leg_force(p, jnp.zeros((2, 3)), opts)
+    np.testing.assert_allclose(np.asarray(f[0]), [0.0, 400.0, 0.0], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(f[0] + f[1]), 0.0, atol=1e-4)
+    v = jnp.array([[0.0, -0.5, 0.0], [0.0, 0.5, 0.0]])  # approaching at 1 m/s
+    f2 = c.leg_force(p, v, opts)
+    assert float(f2[0, 1]) == pytest.approx(400.0 + 200.0, rel=1e-5)
+    far = jnp.array([[0.0, 0.05, 0.1], [0.0, -0.05, 0.1]])  # 10 cm: no contact
+    np.testing.assert_allclose(np.asarray(c.leg_force(far, v, opts)), 0.0)
+    sep = -3.0 * v  # separating fast: the damper may not pull
+    np.testing.assert_allclose(np.asarray(c.leg_force(p, sep, opts)), 0.0)
+    none = c.leg_force(p, v, c.ContactOptions())
+    np.testing.assert_allclose(np.asarray(none), 0.0)
+    with pytest.raises(ValueError, match="legs"):
+        c.leg_force(p, v, c.ContactOptions(legs="knees"))

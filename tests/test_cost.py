@@ -108,3 +108,31 @@ def test_progress_fall_measure():
     with pytest.raises(ValueError, match="fall_measure"):
         cost.total(jnp.asarray(True), F32(1.0), jnp.asarray(False), F32(0.1), jnp.zeros(2),
                    F32(0.0), F32(1.0), 80.0, cost.CostConfig(fall_measure="bogus"))
+
+
+def test_shaping_rates_and_penalty():
+    cfg = cost.CostConfig(w_grf=10.0, grf_max_bw=1.3, w_stop=0.5, w_width=200.0,
+                          min_width=0.05, w_trunk=2.0)
+    bw = 80.0 * 9.81
+    r = cost.shaping_rates(jnp.array([2.0 * bw, 0.5 * bw]), jnp.array([3.0, 1.0]),
+                           jnp.asarray(0.01), jnp.array([0.5, 1.0]), bw, cfg)
+    np.testing.assert_allclose(np.asarray(r), [0.7, 4.0, 0.04, 1.25], rtol=1e-5)
+    pen = cost.shaping_penalty(r * 10.0, jnp.asarray(10.0), cfg)  # constant rates
+    assert float(pen) == pytest.approx(7.0 + 2.0 + 8.0 + 2.5, rel=1e-5)
+    capped = cost.shaping_penalty(r * 1e4, jnp.asarray(10.0), cfg)
+    assert float(capped) == pytest.approx(cfg.shaping_cap)
+    assert cost.shaping_enabled(cfg) and not cost.shaping_enabled(cost.CostConfig())
+
+
+@pytest.mark.parametrize("fell,steady,expect", [(True, False, 200.0 - 10.0),
+                                                (False, False, 100.0 + 0.5 + 3.0),
+                                                (False, True, None)])
+def test_shaping_adds_to_walking_branches_only(fell, steady, expect):
+    args = (jnp.asarray(fell), F32(10.0), jnp.asarray(steady), F32(0.5),
+            jnp.asarray((1.3, 0.0), F32), F32(8000.0), F32(26.0), 80.0, cost.CostConfig())
+    j0, _ = cost.total(*args)
+    j, terms = cost.total(*args, shaping=F32(3.0))
+    if expect is not None:
+        assert float(j) == pytest.approx(expect, rel=1e-6)
+    else:
+        assert float(j) == pytest.approx(float(j0) + 3.0, rel=1e-6)

@@ -39,7 +39,7 @@ def synthetic_record(duration: float = 8.0, dt: float = 0.002,
         grf[:, s, 2] = FZ * on
         grf[:, s, 0] = np.where(ph < 0.5 * DUTY, -FX, FX) * on
         grf[:, s, 1] = constants.SIDE_SIGN[s] * -50.0 * on  # medial 50 N
-        grf[:, s, 3] = 2.0 * on
+        grf[:, s, 3] = 2.0 * on * -constants.SIDE_SIGN[s]  # mirror images
         stim[:, s, 0] = ph
         stim[:, s, 1] = 0.25
     qpos = np.zeros((n, constants.NQ))
@@ -188,10 +188,11 @@ def test_make_report_writes_files(tmp_path, fall_at):
     paths = report.make_report(rec, sim.SimConfig(), tmp_path, summary)
     names = {p.name for p in paths}
     assert names == {"report_grf.png", "report_snapshots.png", "report_stim.png",
-                     "report_metrics.md"}
+                     "report_views.png", "report_angles.png", "report_metrics.md"}
     for p in paths:
         assert p.is_file() and p.stat().st_size > 500
     md = (tmp_path / "report_metrics.md").read_text()
     assert "| cadence |" in md and "Fukuchi" in md
+    assert "within 2 SD" in md and "| vertical GRF |" in md
     if fall_at is not None:
         assert "fell" in md and "only 0 complete stride" in md

@@ -1,0 +1,126 @@
+"""A video of a recorded walk from the side and the front, by MuJoCo's renderer.
+
+Each frame puts a side view (camera on the walker's left, looking right) next to
+a front view (camera ahead of the walker, looking back), both tracking the
+trunk. Frames come from the recorded ``qpos`` (MuJoCo C forward kinematics of the
+shipped MJCF). Headless machines render through EGL (``MUJOCO_GL=egl``; taken
+here when there is no display and MUJOCO_GL is unset).
+
+Formats: ``.gif`` (Pillow, which matplotlib installs) and ``.mp4`` (needs
+``imageio`` with ``imageio-ffmpeg``; a clear error says so when missing).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+FPS = 25
+VIEWS = (("side", 90.0, -8.0), ("front", 180.0, -8.0))  # name, azimuth, elevation [deg]
+CAMERA_DISTANCE = 3.2  # [m]
+
+
+class VideoError(ValueError):
+    """Bad video request (format, empty record); the message is one line."""
+
+
+def frame_indices(t: np.ndarray, fps: float = FPS) -> np.ndarray:
+    """Record sample indices nearest to frame times at ``fps`` over ``t``."""
+    t = np.asarray(t, float)
+    if t.size == 0:
+        return np.zeros(0, int)
+    times = np.arange(t[0], t[-1] + 1e-9, 1.0 / fps)
+    return np.clip(np.searchsorted(t, times), 0, t.size - 1)
+
+
+def _headless_gl() -> None:
+    """Use EGL when there is no display and MUJOCO_GL was not set before mujoco was
+    imported (MuJoCo picks its OpenGL platform at import time)."""
+    if "DISPLAY" in os.environ or os.environ.get("MUJOCO_GL"):
+        return
+    from mujoco.rendering.classic import gl_context
+
+    try:
+        from mujoco.egl import GLContext
+    except (ImportError, OSError) as e:
+        raise VideoError(f"no display and no EGL for headless rendering ({e}); set "
+                         "MUJOCO_GL=egl or osmesa before starting") from e
+    gl_context.GLContext = GLContext
+    os.environ["MUJOCO_GL"] = "egl"
+
+
+def render_frames(qpos: np.ndarray, height: int = 360, width: int = 480) -> np.ndarray:
+    """(n, height, 2 width, 3) uint8 frames: side and front view of each qpos."""
+    _headless_gl()
+    import mujoco
+
+    from reflex_mjx import model
+
+    m = model.load_mj_model()
+    m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
+    m.vis.global_.offheight = max(m.vis.global_.offheight, height)
+    d = mujoco.MjData(m)
+    trunk = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+    cams = []
+    for _, az, el in VIEWS:
+        c = mujoco.MjvCamera()
+        c.type = mujoco.mjtCamera.mjCAMERA_FREE
+        c.azimuth, c.elevation, c.distance = az, el, CAMERA_DISTANCE
+        cams.append(c)
+    q = np.asarray(qpos, float).reshape(-1, m.nq)
+    out = np.empty((q.shape[0], height, width * len(cams), 3), np.uint8)
+    with mujoco.Renderer(m, height, width) as r:
+        for k in range(q.shape[0]):
+            d.qpos[:] = q[k]
+            mujoco.mj_forward(m, d)
+            look = d.xpos[trunk].copy()
+            look[2] = 0.9
+            for j, c in enumerate(cams):
+                c.lookat[:] = look
+                r.update_scene(d, camera=c)
+                out[k, :, j * width:(j + 1) * width] = r.render()
+    return out
+
+
+def write(path, frames: np.ndarray, fps: float = FPS) -> Path:
+    """Write frames (n, h, w, 3) uint8 as .gif or .mp4."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    if frames.shape[0] == 0:
+        raise VideoError("no frames to write (empty record)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if ext == ".gif":
+        from PIL import Image
+
+        imgs = [Image.fromarray(f) for f in frames]
+        imgs[0].save(path, save_all=True, append_images=imgs[1:],
+                     duration=int(round(1000 / fps)), loop=0)
+    elif ext == ".mp4":
+        try:
+            import imageio.v2 as imageio
+        except ImportError as e:
+            raise VideoError("writing .mp4 needs imageio and imageio-ffmpeg "
+                             "(pip install imageio imageio-ffmpeg); .gif needs nothing "
+                             "more") from e
+        imageio.mimwrite(path, list(frames), fps=fps, macro_block_size=1)
+    else:
+        raise VideoError(f"unknown video format {ext!r} (use .gif or .mp4)")
+    return path
+
+
+def write_video(path, record, fps: float = FPS, height: int = 360, width: int = 480,
+                max_seconds: float | None = None) -> Path:
+    """Render a recorded walk (alive part; the last ``max_seconds`` when given)."""
+    from reflex_mjx import gait
+
+    ext = Path(path).suffix.lower()
+    if ext not in (".gif", ".mp4"):
+        raise VideoError(f"unknown video format {ext!r} (use .gif or .mp4)")
+    r = gait.alive_record(record)
+    t = r["t"]
+    idx = frame_indices(t, fps)
+    if max_seconds is not None and idx.size:
+        idx = idx[t[idx] >= t[idx[-1]] - max_seconds]
+    return write(path, render_frames(r["qpos"][idx], height, width), fps)
