@@ -13,6 +13,15 @@ import argparse
 import os
 import sys
 
+# Named sets of search options. "paper": SG2013 eq. (6) with the fall branch measured by
+# forward progress. "human": the same plus the leg contact and search-shaping gait
+# measures (experiments/README.md says what each does to the gait).
+PRESETS = {
+    "paper": (),
+    "human": ("contact.legs=shanks", "cost.w_width=100", "cost.w_grf=100",
+              "cost.w_stop=0.2", "cost.shaping_branches=steady"),
+}
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -34,6 +43,9 @@ def main(argv=None):
     ap.add_argument("--restart", default="ipop", choices=("none", "ipop"))
     ap.add_argument("--runs", type=int, default=1,
                     help="independent CMA-ES runs advanced together (needs --restart none)")
+    ap.add_argument("--preset", default="paper", choices=sorted(PRESETS),
+                    help="named search options (added before --set): " + "; ".join(
+                        f"{k}: {' '.join(v) or 'eq. (6) only'}" for k, v in PRESETS.items()))
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                     help="search-only model/cost option, e.g. steady.threshold=0.015 "
                          "(a stricter steady test while searching)")
@@ -53,7 +65,7 @@ def main(argv=None):
     import time
 
     from reflex_mjx.cli import _parse_sets
-    extra_options = list(_parse_sets(args.set).items())
+    extra_options = list(_parse_sets([*PRESETS[args.preset], *args.set]).items())
     t_start = time.time()
     table = params.default_table()
     start = params.load(args.start) if args.start else table.nominal

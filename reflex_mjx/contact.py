@@ -69,10 +69,13 @@ class ContactOptions:
         v_t / sqrt(|v_t|^2 + w^2) with w in m/s and depth softplus-smoothed over
         w * 1e-2 m (for gradient studies only).
       legs: contact between the two legs (not in SG2013, whose legs pass through
-        each other): "none" (the seed's model) or "ankles" (the ankles are
-        spheres that push each other apart, :func:`leg_force`).
-      leg_distance: ankle-centre distance at which the ankles touch [m] (0.08:
-        about two malleolar half-widths plus soft tissue).
+        each other): "none" (the seed's model), "ankles" (the ankles are
+        spheres that push each other apart, :func:`leg_force`) or "shanks"
+        (the shanks, knee to ankle, are capsules that push each other apart at
+        their closest points, :func:`shank_force`).
+      leg_distance: centre distance at which the ankles (or the shank axes)
+        touch [m] (0.08: about two malleolar half-widths, or two lower-shank
+        radii, with soft tissue).
       leg_stiffness, leg_damping: the ankle contact's spring [N/m] and damper
         [N s/m] (2e4 and 200: 1 cm of overlap carries 200 N; damping ratio
         about 0.5 for the 2 kg of a foot and shank).
@@ -182,15 +185,59 @@ def leg_force(p_ankle: Array, v_ankle: Array, opts: ContactOptions) -> Array:
     if opts.legs == "none":
         return jnp.zeros_like(p_ankle)
     if opts.legs != "ankles":
-        raise ValueError(f"unknown contact.legs option {opts.legs!r} (none, ankles)")
-    dist, unit = safe_norm(p_ankle[0] - p_ankle[1])
+        raise ValueError(f"unknown contact.legs option {opts.legs!r} (none, ankles, "
+                         "shanks)")
+    f = _pair_force(p_ankle[0] - p_ankle[1], v_ankle[0] - v_ankle[1], opts)
+    return jnp.stack([f, -f])
+
+
+def _pair_force(r: Array, v: Array, opts: ContactOptions) -> Array:
+    """Spring-damper force on body a from body b, whose closest points are
+    r = p_a - p_b apart and separate at v = v_a - v_b (zero without overlap)."""
+    dist, unit = safe_norm(r)
     pen = opts.leg_distance - dist
-    pen_rate = -jnp.sum((v_ankle[0] - v_ankle[1]) * unit)
+    pen_rate = -jnp.sum(v * unit)
     mag = jnp.where(pen > 0.0,
                     jnp.maximum(opts.leg_stiffness * pen + opts.leg_damping * pen_rate, 0.0),
                     0.0)
-    f = mag * unit
-    return jnp.stack([f, -f])
+    return mag * unit
+
+
+def segment_closest(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[Array, Array]:
+    """Parameters (s, t) in [0, 1] of the closest points p0 + s (p1 - p0) and
+    q0 + t (q1 - q0) of two segments (branch-free; parallel segments take s = 0)."""
+    u, w, r = p1 - p0, q1 - q0, p0 - q0
+    a, e = jnp.sum(u * u), jnp.sum(w * w)
+    b, c, f = jnp.sum(u * w), jnp.sum(u * r), jnp.sum(w * r)
+    den = a * e - b * b
+    ok = den > 1e-12 * a * e
+    s = jnp.where(ok, jnp.clip((b * f - c * e) / jnp.where(ok, den, 1.0), 0.0, 1.0), 0.0)
+    t_raw = (b * s + f) / e
+    s = jnp.where(t_raw < 0.0, jnp.clip(-c / a, 0.0, 1.0),
+                  jnp.where(t_raw > 1.0, jnp.clip((b - c) / a, 0.0, 1.0), s))
+    t = jnp.clip((b * s + f) / e, 0.0, 1.0)
+    return s, t
+
+
+def shank_force(p_knee: Array, v_knee: Array, p_ankle: Array, v_ankle: Array,
+                opts: ContactOptions) -> tuple[Array, Array]:
+    """Contact between the two shanks (``opts.legs == "shanks"``): capsules on the
+    knee-ankle segments that touch when their axes come within ``leg_distance``;
+    the spring-damper of :func:`leg_force` acts at the closest points.
+
+    Args:
+      p_knee, v_knee, p_ankle, v_ankle: (2, 3) left/right knee and ankle joint
+        positions and velocities [m, m/s] (world; both points move with the shank).
+
+    Returns:
+      (force (2, 3) on each shank [N], points (2, 3) where it acts [m]).
+    """
+    s, t = segment_closest(p_knee[0], p_ankle[0], p_knee[1], p_ankle[1])
+    frac = jnp.stack([s, t])[:, None]
+    pts = p_knee + frac * (p_ankle - p_knee)
+    vel = v_knee + frac * (v_ankle - v_knee)  # rigid shank: velocity affine in position
+    f = _pair_force(pts[0] - pts[1], vel[0] - vel[1], opts)
+    return jnp.stack([f, -f]), pts
 
 
 def init_state(p_virtual: Array) -> ContactState:

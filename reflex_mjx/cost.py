@@ -10,8 +10,10 @@ A non-finite result is replaced by the worst fall cost 2 c_L (NaN never wins).
 Search shaping (not in SG2013; all weights 0 by default, i.e. the paper's cost):
 gait measures in the manner of SCONE's, each the time average over the walked
 time of a per-step rate (:func:`shaping_rates`), weighted and added to the
-steady and the non-steady branches (capped at ``shaping_cap`` so that the
-branch order of eq. (6) is kept):
+steady and the non-steady branches (``shaping_branches="walking"``) or to the
+steady branch alone (``"steady"``: the search first finds steady walking as with
+eq. (6), then shapes it), capped at ``shaping_cap`` so that the branch order of
+eq. (6) is kept:
 
     grf:   sum over feet of max(0, F_z / (m g) - grf_max_bw)              [BW]
     stop:  sum over joints of the joint-stop torque magnitude |tau_lim|   [N m]
@@ -53,6 +55,7 @@ class CostConfig:
     min_width: float = static_field(default=0.05)
     w_trunk: float = static_field(default=0.0)
     shaping_cap: float = static_field(default=50.0)
+    shaping_branches: str = static_field(default="walking")
 
 
 SHAPING_TERMS = ("grf", "stop", "width", "trunk")
@@ -134,7 +137,10 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
         raise ValueError(f"unknown fall_measure {cfg.fall_measure!r}")
     j_fall = 2.0 * cfg.c_l - walked
     pen = 0.0 if shaping is None else shaping
-    j_unsteady = cfg.c_l + d_steady + pen
+    if cfg.shaping_branches not in ("walking", "steady"):
+        raise ValueError(f"unknown shaping_branches {cfg.shaping_branches!r} "
+                         "(walking, steady)")
+    j_unsteady = cfg.c_l + d_steady + (pen if cfg.shaping_branches == "walking" else 0.0)
     j_steady = cfg.c1 * v_err + cfg.c2 * c_e + pen
     j = jnp.where(fell, j_fall, jnp.where(steady, j_steady, j_unsteady))
     j = jnp.where(jnp.isfinite(j), j, 2.0 * cfg.c_l)

@@ -229,3 +229,41 @@ def curve_agreement(model: np.ndarray, human: np.ndarray) -> tuple[float | None,
         return None, None
     r = float(np.corrcoef(a[ok], b[ok])[0, 1])
     return _fl(r), _fl(np.sqrt(np.mean((a[ok] - b[ok]) ** 2)))
+
+
+# ---------------------------------------------------------------------------
+# the human-like gait targets of the shipped walk_1p3 gait
+# ---------------------------------------------------------------------------
+# (name, summary key or callable, lo, hi); None = unbounded on that side
+TARGETS = (
+    ("no fall", lambda s: 0.0 if s.get("fell") else 1.0, 1.0, None),
+    ("steady (3 cm test)", lambda s: 1.0 if s.get("steady") else 0.0, 1.0, None),
+    ("forward speed [m/s]", lambda s: (s.get("speed_mps") or [None])[0], 1.25, 1.35),
+    ("step width [m]", "step_width_m", 0.05, 0.15),
+    ("min lateral ankle gap [m]", "min_lateral_ankle_gap_m", 0.05, None),
+    ("ML GRF medial, part of stance", "ml_medial_fraction", 0.70, None),
+    ("vGRF loading peak [BW]", "vgrf_loading_peak_bw", 1.0, None),
+    ("vGRF push-off peak [BW]", "vgrf_pushoff_peak_bw", 1.0, None),
+    ("vGRF mid-stance trough [BW]", "vgrf_midstance_trough_bw", None, 0.9),
+    ("AP braking peak [BW]", lambda s: None if s.get("ap_braking_peak_bw") is None
+     else -s["ap_braking_peak_bw"], 0.1, None),
+    ("AP propulsive peak [BW]", "ap_propulsive_peak_bw", 0.1, None),
+    ("knee in its stop, part of the cycle", "knee_stop_fraction", None, 0.10),
+    ("stance [% cycle]", "toe_off_pct", 58.0, 66.0),
+    ("cadence [steps/min]", "cadence_steps_per_min", 100.0, 120.0),
+    ("CoT, muscles [J/(kg m)]", "cot_steady_J_per_kg_m", None, 3.5),
+    ("vGRF correlation with human", "grf_vertical_corr", 0.9, None),
+    ("AP GRF correlation with human", "grf_ap_corr", 0.85, None),
+)
+
+
+def check_targets(summary: dict) -> list[dict]:
+    """Each target of :data:`TARGETS` for a walk's summary (``summary.json`` of
+    ``reflex-mjx simulate``, gait metrics merged): name, value, lo, hi, ok."""
+    rows = []
+    for name, key, lo, hi in TARGETS:
+        v = key(summary) if callable(key) else summary.get(key)
+        v = _fl(v)
+        ok = v is not None and (lo is None or v >= lo) and (hi is None or v <= hi)
+        rows.append({"name": name, "value": v, "lo": lo, "hi": hi, "ok": bool(ok)})
+    return rows

@@ -44,6 +44,8 @@ class ModelSpec:
       total_mass: [kg]
       nbody: number of bodies (world included)
       foot_dofs: (2, nv) 1.0 for the dofs that move each foot (its chain)
+      shank_bodies: (2,) body ids of the shanks
+      shank_dofs: (2, nv) 1.0 for the dofs that move each shank
     """
 
     center_sites: tuple = static_field()
@@ -56,6 +58,8 @@ class ModelSpec:
     total_mass: float = static_field()
     nbody: int = static_field()
     foot_dofs: tuple = static_field()
+    shank_bodies: tuple = static_field()
+    shank_dofs: tuple = static_field()
 
 
 def load_mj_model(path: str | os.PathLike = DEFAULT_MJCF, dt: float | None = None
@@ -125,6 +129,9 @@ def make_spec(m: mujoco.MjModel) -> ModelSpec:
         nbody=int(m.nbody),
         foot_dofs=tuple(tuple(float(x) for x in _chain_dofs(m, _body(m, f"foot_{s}")))
                         for s in sides),
+        shank_bodies=tuple(_body(m, f"shank_{s}") for s in sides),
+        shank_dofs=tuple(tuple(float(x) for x in _chain_dofs(m, _body(m, f"shank_{s}")))
+                         for s in sides),
     )
 
 

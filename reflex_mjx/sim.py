@@ -412,13 +412,15 @@ def _point_jacp(d: mjx.Data, spec: model.ModelSpec, points: Array) -> Array:
     return cdof[:, 3:] + jnp.cross(cdof[:, :3], off)
 
 
-def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array) -> Array:
-    """Generalized force of a (2, 3) force and (2, 3) torque on the feet, applied
-    at the feet's COMs (J_p^T f + J_r^T tau with static dof masks)."""
+def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array,
+                      bodies: tuple | None = None, dofs: tuple | None = None) -> Array:
+    """Generalized force of a (2, 3) force and (2, 3) torque on the feet (or on
+    ``bodies`` with dof masks ``dofs``), applied at their COMs (J_p^T f + J_r^T tau
+    with static dof masks)."""
     sp = env.spec
-    feet = np.array(sp.foot_bodies)
-    jacp = _point_jacp(d, sp, d.xipos[feet])  # (2, nv, 3)
-    mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, :, None]
+    bodies = np.array(sp.foot_bodies if bodies is None else bodies)
+    jacp = _point_jacp(d, sp, d.xipos[bodies])  # (2, nv, 3)
+    mask = jnp.asarray(sp.foot_dofs if dofs is None else dofs, d.qpos.dtype)[:, :, None]
     q = jnp.sum(jacp * mask * force[:, None, :], axis=-1)
     q = q + jnp.sum(d.cdof[None, :, :3] * mask * torque[:, None, :], axis=-1)
     return jnp.sum(q, axis=0)
@@ -426,7 +428,8 @@ def _foot_wrench_qfrc(env: Env, d: mjx.Data, force: Array, torque: Array) -> Arr
 
 def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
                     normal: Array, joint_damping: Array, kin: rigid.Kin | None,
-                    foot_wrench: tuple[Array, Array]) -> mjx.Data:
+                    foot_wrench: tuple[Array, Array],
+                    shank_wrench: tuple[Array, Array] | None = None) -> mjx.Data:
     """Semi-implicit Euler with the stiff damping terms taken implicitly.
 
     Solves (M + dt D) qacc = qfrc_smooth, where D = diag(joint-stop damping)
@@ -436,7 +439,8 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
     With D = 0 this is exactly mjx.forward + mjx.euler (no constraints).
     ``foot_wrench`` is the (force, torque) that ``d.xfrc_applied`` holds for the
     feet, which the lean and fused pipelines apply directly (the mjx pipeline
-    accumulates ``d.xfrc_applied``).
+    accumulates ``d.xfrc_applied``); ``shank_wrench`` likewise for the shanks
+    (leg contact), None when there is none.
     """
     mx, sp = env.mx, env.spec
     dt = env.cfg.dt
@@ -445,9 +449,15 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
                 + mjx.xfrc_accumulate(mx, d))
     elif kin is not None:  # no passive or actuator forces (checked in make_env)
         qfrc = d.qfrc_applied - d.qfrc_bias + _fused_foot_qfrc(env, kin, *foot_wrench)
+        if shank_wrench is not None:
+            qfrc = qfrc + _fused_foot_qfrc(env, kin, *shank_wrench, sp.shank_bodies,
+                                           sp.shank_dofs)
         return _fused_euler(env, d, kin, qfrc, p_center, c_contact, normal, joint_damping)
     else:
         qfrc = d.qfrc_applied - d.qfrc_bias + _foot_wrench_qfrc(env, d, *foot_wrench)
+        if shank_wrench is not None:
+            qfrc = qfrc + _foot_wrench_qfrc(env, d, *shank_wrench, sp.shank_bodies,
+                                            sp.shank_dofs)
     # point Jacobians of the 4 lumped contact centres, projected on n: (2, 2, nv)
     jacp = _point_jacp(d, sp, p_center)
     mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, None, :, None]
@@ -459,19 +469,22 @@ def _implicit_euler(env: Env, d: mjx.Data, p_center: Array, c_contact: Array,
     return mjx.euler(mx, d)
 
 
-def _fused_foot_qfrc(env: Env, kin: rigid.Kin, force: Array, torque: Array) -> Array:
-    """:func:`_foot_wrench_qfrc` in scalar form: the feet's wrenches moved to the
-    root's subtree COM c (torque + (x_foot - c) x force), then cdof^T wrench for
-    the dofs that move each foot."""
+def _fused_foot_qfrc(env: Env, kin: rigid.Kin, force: Array, torque: Array,
+                     bodies: tuple | None = None, dofs: tuple | None = None) -> Array:
+    """:func:`_foot_wrench_qfrc` in scalar form: the wrenches moved to the
+    root's subtree COM c (torque + (x_body - c) x force), then cdof^T wrench for
+    the dofs that move each body."""
     t, sp = env.tree, env.spec
+    bodies = sp.foot_bodies if bodies is None else bodies
+    dofs = sp.foot_dofs if dofs is None else dofs
     c = kin.subtree_com[sp.trunk_body]
     q = [0.0] * t.nv
-    for f, b in enumerate(sp.foot_bodies):
+    for f, b in enumerate(bodies):
         F = (force[f, 0], force[f, 1], force[f, 2])
         T = rigid.vadd((torque[f, 0], torque[f, 1], torque[f, 2]),
                        rigid.cross(rigid.vsub(kin.xipos[b], c), F))
         for i in range(t.nv):
-            if sp.foot_dofs[f][i]:
+            if dofs[f][i]:
                 ang, lin = kin.cdof[i]
                 q[i] = rigid.add(q[i], rigid.add(rigid.dot(lin, F), rigid.dot(ang, T)))
     return rigid.stack([jnp.asarray(v, force.dtype) for v in q])
@@ -584,12 +597,24 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     tau_foot = jnp.sum(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), axis=1)
     ankles = np.array([e[2] for e in sp.edge_sites])  # hip, knee, ankle, heel, ball
     p_ank, v_ank = _site_vel(d, sp, ankles, feet)
-    if cfg.contact.legs != "none":  # leg-leg contact at the ankles (a foot-body force)
+    shank_wrench = None
+    if cfg.contact.legs == "ankles":  # leg-leg contact at the ankles (a foot-body force)
         f_leg = contact.leg_force(p_ank, v_ank, cfg.contact)
         f_foot = f_foot + f_leg
         tau_foot = tau_foot + jnp.cross(p_ank - d.xipos[feet], f_leg)
+    elif cfg.contact.legs == "shanks":  # capsule contact of the shanks
+        shanks = np.array(sp.shank_bodies)
+        p_kn, v_kn = _site_vel(d, sp, np.array([e[1] for e in sp.edge_sites]), shanks)
+        _, v_ank_sh = _site_vel(d, sp, ankles, shanks)
+        f_sh, at = contact.shank_force(p_kn, v_kn, p_ank, v_ank_sh, cfg.contact)
+        shank_wrench = (f_sh, jnp.cross(at - d.xipos[shanks], f_sh))
+    elif cfg.contact.legs != "none":
+        raise ValueError(f"unknown contact.legs option {cfg.contact.legs!r} "
+                         "(none, ankles, shanks)")
     xfrc = jnp.zeros((sp.nbody, 6), dtype).at[feet].set(
         jnp.concatenate([f_foot, tau_foot], axis=-1))
+    if shank_wrench is not None:
+        xfrc = xfrc.at[np.array(sp.shank_bodies)].set(jnp.concatenate(shank_wrench, -1))
 
     # ---- muscles: geometry and force of the current state
     mp = phys.muscle
@@ -633,7 +658,7 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
 
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
     d = _implicit_euler(env, d, pc, cout.damping, phys.ground.normal, damping, kin,
-                        (f_foot, tau_foot))
+                        (f_foot, tau_foot), shank_wrench)
 
     # ---- gait bookkeeping and fall detection (on the state at the step start)
     t = d0.time

@@ -404,3 +404,47 @@ def test_leg_contact_pushes_ankles_apart():
     np.testing.assert_allclose(np.asarray(none), 0.0)
     with pytest.raises(ValueError, match="legs"):
         c.leg_force(p, v, c.ContactOptions(legs="knees"))
+
+
+def test_segment_closest_points():
+    from reflex_mjx import contact as c
+
+    def closest(p0, p1, q0, q1):
+        s, t = c.segment_closest(*(jnp.asarray(x, jnp.float32) for x in (p0, p1, q0, q1)))
+        return float(s), float(t)
+
+    # crossing segments: the midpoints
+    assert closest([0, -1, 0], [0, 1, 0], [-1, 0, 1], [1, 0, 1]) == pytest.approx((0.5, 0.5))
+    # an end point against an interior point
+    assert closest([0, 0, 0], [0, 0, 1], [2, -1, 1.5], [2, 1, 1.5]) == pytest.approx(
+        (1.0, 0.5))
+    # parallel segments: any pair at the minimum distance (s = 0 here)
+    s, t = closest([0, 0, 0], [0, 0, 1], [0.1, 0, 0.2], [0.1, 0, 1.2])
+    assert (s, t) == pytest.approx((0.0, 0.0)) or abs(s - t - 0.2) < 1e-6
+    # brute force on random segments
+    rng = np.random.default_rng(0)
+    grid = np.linspace(0, 1, 201)
+    for _ in range(20):
+        p0, p1, q0, q1 = rng.normal(size=(4, 3))
+        s, t = closest(p0, p1, q0, q1)
+        d = np.linalg.norm((p0 + s * (p1 - p0)) - (q0 + t * (q1 - q0)))
+        P = p0 + grid[:, None] * (p1 - p0)
+        Q = q0 + grid[:, None] * (q1 - q0)
+        best = np.min(np.linalg.norm(P[:, None] - Q[None], axis=-1))
+        assert d <= best + 1e-5
+
+
+def test_shank_contact_acts_at_the_closest_points():
+    from reflex_mjx import contact as c
+
+    opts = c.ContactOptions(legs="shanks", leg_distance=0.08)
+    knee = jnp.array([[0.0, 0.1, 0.5], [0.05, -0.1, 0.5]])
+    ankle = jnp.array([[0.0, -0.03, 0.1], [0.05, 0.03, 0.1]])  # crossed below the knees
+    z = jnp.zeros((2, 3))
+    f, at = c.shank_force(knee, z, ankle, z, opts)
+    np.testing.assert_allclose(np.asarray(f[0] + f[1]), 0.0, atol=1e-4)
+    dist = float(jnp.linalg.norm(at[0] - at[1]))
+    assert float(jnp.linalg.norm(f[0])) == pytest.approx(2e4 * (0.08 - dist), rel=1e-4)
+    far = ankle.at[:, 0].set(jnp.array([0.0, 0.3]))
+    f2, _ = c.shank_force(knee.at[1, 0].set(0.3), z, far, z, opts)
+    np.testing.assert_allclose(np.asarray(f2), 0.0)

@@ -136,3 +136,13 @@ def test_shaping_adds_to_walking_branches_only(fell, steady, expect):
         assert float(j) == pytest.approx(expect, rel=1e-6)
     else:
         assert float(j) == pytest.approx(float(j0) + 3.0, rel=1e-6)
+
+
+def test_shaping_on_the_steady_branch_only():
+    cfg = cost.CostConfig(shaping_branches="steady")
+    args = (jnp.asarray(False), F32(10.0), jnp.asarray(False), F32(0.5),
+            jnp.asarray((1.3, 0.0), F32), F32(8000.0), F32(26.0), 80.0, cfg)
+    j, _ = cost.total(*args, shaping=F32(3.0))
+    assert float(j) == pytest.approx(100.5, rel=1e-6)
+    with pytest.raises(ValueError, match="shaping_branches"):
+        cost.total(*args[:-1], cost.CostConfig(shaping_branches="x"), shaping=F32(3.0))

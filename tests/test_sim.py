@@ -208,3 +208,35 @@ def test_fused_pipeline_matches_mjx_reference(walk_2s):
                                    rtol=5e-3, atol=2e-2 if k != "energy_J" else 0.0,
                                    err_msg=k)
     assert int(out["fused"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
+
+
+@pytest.mark.parametrize("pipeline", ["lean", pytest.param("fused", marks=pytest.mark.slow)])
+def test_shank_contact_wrench_matches_mujoco_c(phys, nominal, pipeline, fast_compile):
+    """With contact.legs="shanks" and the shanks overlapping (both hips adducted,
+    walker lifted off the ground) the shanks push each other apart; the step maps
+    that wrench to joint space as MuJoCo C does with the same xfrc_applied."""
+    cfg = sim.with_options(sim.SimConfig(), pipeline=pipeline,
+                           **{"contact.legs": "shanks"})
+    e = sim.make_env(cfg)
+    s0 = jax.jit(lambda p, ph: sim.init_state(e, p, ph))(nominal, phys)
+    d = s0.data
+    q = d.qpos.at[2].add(0.3)
+    q = q.at[7].set(-0.1).at[11].set(-0.1)  # hips adducted: the ankles 1.6 cm apart
+    q = q.at[8].set(0.1).at[12].set(0.1).at[9].set(0.1).at[13].set(0.1)  # legs side by side
+    s0 = s0.replace(data=d.replace(qpos=q))
+    step = jax.jit(lambda s: sim.step(e, nominal, phys, s)[0])
+    step = step.lower(s0).compile(fast_compile if pipeline == "lean" else None)
+    m_c = model.load_mj_model(dt=e.cfg.dt)
+    d_c = mujoco.MjData(m_c)
+    d_c.qpos[:] = np.asarray(s0.data.qpos)
+    d_c.qvel[:] = np.asarray(s0.data.qvel)
+    s_new = step(s0)
+    shanks = np.array(e.spec.shank_bodies)
+    f = np.asarray(s_new.data.xfrc_applied)[shanks, :3]
+    assert np.linalg.norm(f[0]) > 50.0  # the shanks overlap: a real contact force
+    np.testing.assert_allclose(f[0], -f[1], atol=1e-3)
+    assert f[0, 1] > 0.0  # the left shank is pushed to the left
+    d_c.qfrc_applied[:] = np.asarray(s_new.data.qfrc_applied)
+    d_c.xfrc_applied[:] = np.asarray(s_new.data.xfrc_applied)
+    mujoco.mj_step(m_c, d_c)
+    np.testing.assert_allclose(np.asarray(s_new.data.qvel), d_c.qvel, atol=2e-3)

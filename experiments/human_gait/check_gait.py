@@ -1,0 +1,58 @@
+"""Re-simulate parameter files alone and check them against the human-like targets.
+
+For each file and each time step: a 20 s walk (``reflex-mjx simulate`` semantics), the
+gait metrics, and the targets of ``reflex_mjx.gaitlab.TARGETS``. Writes one JSON
+line per (file, dt) and prints a table.
+
+    python experiments/human_gait/check_gait.py assets/params/walk_1p3.toml \
+        --dt 0.0005 0.00025 --out results/check.jsonl [--set contact.legs=ankles]
+"""
+
+import argparse
+import json
+import sys
+import time
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("params", nargs="+")
+    ap.add_argument("--dt", type=float, nargs="+", default=[0.0005])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE")
+    ap.add_argument("--out", default=None, help="JSON lines file")
+    args = ap.parse_args(argv)
+    from reflex_mjx import api, gait, gaitlab, sim
+    from reflex_mjx.cli import _parse_sets
+
+    opts = _parse_sets(args.set)
+    rows = []
+    for dt in args.dt:
+        cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
+        every = max(1, int(round(0.002 / dt)))
+        for path in args.params:
+            t0 = time.time()
+            res = api.simulate(path, duration=args.duration, cfg=cfg, record_every=every)
+            s = dict(res.summary)
+            s.update(gait.metrics(res.record, cfg))
+            checks = gaitlab.check_targets(s)
+            row = {"params": path, "dt": dt, "options": opts, "wall_s": time.time() - t0,
+                   "n_ok": sum(c["ok"] for c in checks), "n_targets": len(checks),
+                   "checks": checks,
+                   "summary": {k: v for k, v in s.items()
+                               if k not in ("heel_strikes", "toe_offs")}}
+            rows.append(row)
+            print(f"== {path} dt {dt}: {row['n_ok']}/{len(checks)} targets met "
+                  f"({row['wall_s']:.0f} s)", flush=True)
+            for c in checks:
+                v = "None" if c["value"] is None else f"{c['value']:.3f}"
+                print(f"   {'ok ' if c['ok'] else 'NO '} {c['name']:38s} {v:>8s}  "
+                      f"[{c['lo']}, {c['hi']}]")
+            if args.out:
+                with open(args.out, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
