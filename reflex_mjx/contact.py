@@ -68,6 +68,9 @@ class ContactOptions:
       smooth_width: 0 = exact hybrid law. > 0: sliding direction
         v_t / sqrt(|v_t|^2 + w^2) with w in m/s and depth softplus-smoothed over
         w * 1e-2 m (for gradient studies only).
+      normal_factor_max: upper bound of the normal velocity factor
+        1 - zdot/zdot_max (inf: the law of D.1, whose factor reaches about 11 at
+        a 0.3 m/s touchdown; a bound limits the damping of the impact).
       legs: contact between the two legs (not in SG2013, whose legs pass through
         each other): "none" (the seed's model), "ankles" (the ankles are
         spheres that push each other apart, :func:`leg_force`) or "shanks"
@@ -83,6 +86,7 @@ class ContactOptions:
 
     stick_clamp: bool = static_field(default=True)
     smooth_width: float = static_field(default=0.0)
+    normal_factor_max: float = static_field(default=math.inf)
     legs: str = static_field(default="none")
     leg_distance: float = static_field(default=0.08)
     leg_stiffness: float = static_field(default=2.0e4)
@@ -271,8 +275,14 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     else:
         depth_eff = jnp.maximum(depth, 0.0)
     fac = 1.0 - zdot / cp.zdot_max
-    fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
-    damping = jnp.where(fac > 0.0, cp.k_z * depth_eff / cp.zdot_max, 0.0)
+    if math.isfinite(opts.normal_factor_max):
+        capped = fac > opts.normal_factor_max
+        fac = jnp.minimum(fac, opts.normal_factor_max)
+        fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
+        damping = jnp.where((fac > 0.0) & ~capped, cp.k_z * depth_eff / cp.zdot_max, 0.0)
+    else:
+        fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
+        damping = jnp.where(fac > 0.0, cp.k_z * depth_eff / cp.zdot_max, 0.0)
     in_contact = depth > 0.0
     fn_pt = jnp.broadcast_to(0.5 * fn[..., None], fn.shape + (2,))  # (2, 2, 2) per point
 

@@ -339,10 +339,17 @@ def metrics(record, cfg=None, threshold: float = FZ_THRESHOLD) -> dict:
         (|gait speed - cfg.cost.v_target[0]|), double_support_fraction (time
         with both feet on the ground / stride time), n_strides (strides
         analysed after the transient, both feet), n_strides_left/right,
-        analysis_start_s, t_alive_s, vgrf_first_peak_bw, vgrf_trough_bw,
-        vgrf_second_peak_bw, ap_braking_peak_bw, ap_propulsive_peak_bw,
-        ml_medial_peak_bw, ml_lateral_peak_bw, free_moment_peak_nm (from the
-        mean stance curves of both feet), cot_steady_J_per_kg_m (muscle energy
+        analysis_start_s, t_alive_s; the stance-phase GRF features of
+        :func:`reflex_mjx.gaitlab.grf_features` (vgrf_impact_bw,
+        vgrf_loading_peak_bw, vgrf_midstance_trough_bw, vgrf_pushoff_peak_bw,
+        ap_braking_peak_bw, ap_propulsive_peak_bw, each with a ``_pct`` twin in
+        % stance; vgrf_first_peak_bw, vgrf_trough_bw and vgrf_second_peak_bw
+        repeat the loading peak, trough and push-off peak), ml_medial_peak_bw,
+        ml_lateral_peak_bw, free_moment_peak_nm (feet mirrored), from the mean
+        stance curves of both feet; :data:`LAB_KEYS` (lateral ankle gap, ML
+        medial fraction, time in joint stops, joint-angle ranges [rad], energy
+        by muscle, gross CoT, agreement with the human curves);
+        cot_steady_J_per_kg_m (muscle energy
         over the analysed strides / (80 kg x COM distance)), heel_strikes and
         toe_offs ({"left": [s], "right": [s]}, all detected events) and
         gait_note (only when something is undefined: why).

@@ -448,3 +448,21 @@ def test_shank_contact_acts_at_the_closest_points():
     far = ankle.at[:, 0].set(jnp.array([0.0, 0.3]))
     f2, _ = c.shank_force(knee.at[1, 0].set(0.3), z, far, z, opts)
     np.testing.assert_allclose(np.asarray(f2), 0.0)
+
+
+def test_normal_factor_cap_limits_impact_damping():
+    from reflex_mjx import contact as c
+
+    cp = c.default_params(jnp.float32)
+    ground = c.ground_from_slope(0.0, 0.0, jnp.float32)
+    pc = jnp.zeros((2, 2, 3)).at[..., 2].set(-0.01)  # 1 cm deep
+    vc = jnp.zeros((2, 2, 3)).at[..., 2].set(-0.3)  # landing at 0.3 m/s
+    pv = jnp.zeros((2, 2, 2, 3)).at[..., 2].set(-0.01)
+    vv = jnp.zeros((2, 2, 2, 3)).at[..., 2].set(-0.3)
+    st = c.init_state(pv)
+    _, out = c.forces(st, pc, vc, pv, vv, cp, ground)
+    _, cap = c.forces(st, pc, vc, pv, vv, cp, ground, c.ContactOptions(normal_factor_max=3.0))
+    k = float(cp.k_z) * 0.01
+    np.testing.assert_allclose(np.asarray(out.normal), k * 11.0, rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(cap.normal), k * 3.0, rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(cap.damping), 0.0)  # no implicit part when capped
