@@ -68,10 +68,15 @@ def _parse_sets(items) -> dict:
 
 
 def _sim_cfg(args):
-    from reflex_mjx import sim
+    """SimConfig from the parameter file's sim_options, then --set (which wins)."""
+    from reflex_mjx import params, sim
 
     try:
-        return sim.with_options(sim.SimConfig(), dt=args.dt, **_parse_sets(args.set))
+        opts = {}
+        if getattr(args, "params", None):
+            opts = params.load_sim_options(args.params)
+        opts.update(_parse_sets(args.set))
+        return sim.with_options(sim.SimConfig(), dt=args.dt, **opts)
     except (ValueError, TypeError) as e:
         raise UserError(str(e)) from None
 

@@ -534,8 +534,10 @@ class Optimizer:
         header = (f"best of reflex-mjx optimize, generation {gen}, cost {cost_best:.4f}\n"
                   f"duration {self.cfg.duration} s, dt {self.cfg.dt} s, "
                   f"v_target {list(self.cfg.v_target)}, seed {self.cfg.seed}")
-        params_lib.save(self.run_dir / "best.toml", vec, self.table, header)
-        params_lib.save(self.run_dir / "best.json", vec, self.table, header)
+        model_opts = {k: v for k, v in dict(self.cfg.sim_options or ()).items()
+                      if k.split(".", 1)[0] in params_lib.MODEL_OPTION_GROUPS}
+        params_lib.save(self.run_dir / "best.toml", vec, self.table, header, model_opts)
+        params_lib.save(self.run_dir / "best.json", vec, self.table, header, model_opts)
 
     def run(self, resume: bool = False) -> dict:
         """Run (or continue) the optimization; returns the final checkpoint dict."""

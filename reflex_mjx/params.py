@@ -15,6 +15,12 @@ by users may be
 Names missing from a file keep their nominal value; unknown names, NaN and values
 outside ``[lo, hi]`` are errors (:class:`ParamError`, one line each).
 
+A file may also name the model options it was found with, so that it is
+re-simulated under the same model: a TOML table ``[sim_options]`` (or a JSON
+object ``"sim_options"``) of ``"group.option" = value`` entries, e.g.
+``"contact.legs" = "shanks"`` (:func:`load_sim_options`; the command line's
+``--set`` overrides them).
+
 References:
   [GH2010] Geyer & Herr 2010, IEEE TNSRE 18(3). [SG2013] Song & Geyer 2013.
 """
@@ -181,11 +187,20 @@ def validate(vec, table: ParamTable | None = None) -> np.ndarray:
     return v
 
 
+SIM_OPTIONS = "sim_options"
+# option groups that change the model (written into an optimizer's best file);
+# cost and steady options are choices of the search, not of the model
+MODEL_OPTION_GROUPS = ("contact", "reflex", "muscle", "energy", "fall")
+
+
 def from_mapping(values: Mapping[str, float], table: ParamTable | None = None) -> np.ndarray:
-    """Vector from a name -> value mapping; missing names keep their nominal value."""
+    """Vector from a name -> value mapping; missing names keep their nominal value
+    (a ``sim_options`` entry is not a parameter and is skipped)."""
     table = table or default_table()
     v = table.nominal.copy()
     for name, x in values.items():
+        if name == SIM_OPTIONS:
+            continue
         i = table.index(name)
         if isinstance(x, Mapping):
             if "value" not in x:
@@ -222,23 +237,47 @@ def load(path: str | os.PathLike, table: ParamTable | None = None) -> np.ndarray
     raise ParamError(f"{path}: unsupported parameter file type (use .toml or .json)")
 
 
+def load_sim_options(path: str | os.PathLike) -> dict:
+    """The ``sim_options`` a parameter file names ({"group.option": value}; {} when
+    it names none)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ParamError(f"parameter file not found: {path}")
+    if path.suffix.lower() == ".json":
+        try:
+            raw = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ParamError(f"{path}: malformed JSON ({e.msg} at line {e.lineno})") from None
+        opts = raw.get(SIM_OPTIONS, {}) if isinstance(raw, Mapping) else {}
+    else:
+        opts = _read_toml(path).get(SIM_OPTIONS, {})
+    if not isinstance(opts, Mapping):
+        raise ParamError(f"{path}: {SIM_OPTIONS} must be a table of option = value")
+    return {str(k): (tuple(v) if isinstance(v, list) else v) for k, v in opts.items()}
+
+
 def save(path: str | os.PathLike, vec, table: ParamTable | None = None,
-         header: str = "") -> None:
-    """Write a vector as a full parameter table (TOML or JSON), atomically."""
+         header: str = "", sim_options: Mapping | None = None) -> None:
+    """Write a vector as a full parameter table (TOML or JSON), atomically, with
+    the model options to re-simulate it under (``sim_options``, optional)."""
     table = table or default_table()
     v = validate(vec, table)
     path = Path(path)
+    opts = dict(sim_options or {})
     if path.suffix.lower() == ".json":
-        body = json.dumps(
-            {
-                "comment": header,
-                "params": {s.name: float(x) for s, x in zip(table.specs, v, strict=True)},
-                "units": {s.name: s.unit for s in table.specs},
-            },
-            indent=1,
-        )
+        doc = {
+            "comment": header,
+            "params": {s.name: float(x) for s, x in zip(table.specs, v, strict=True)},
+            "units": {s.name: s.unit for s in table.specs},
+        }
+        if opts:
+            doc[SIM_OPTIONS] = opts
+        body = json.dumps(doc, indent=1)
     else:
         lines = [f"# {ln}" for ln in header.splitlines()] + [""]
+        if opts:
+            lines += [f"[{SIM_OPTIONS}]"] + [f"{json.dumps(k)} = {json.dumps(x)}"
+                                            for k, x in opts.items()] + [""]
         for s, x in zip(table.specs, v, strict=True):
             lines += [
                 f"[{s.name}]",

@@ -199,3 +199,16 @@ def test_save_escapes_strings(param_table, tmp_path):
     f = tmp_path / "quoted.toml"
     params.save(f, table.nominal, table)
     assert params.load_table(f).specs[0].source == specs[0].source
+
+
+@pytest.mark.parametrize("ext", [".toml", ".json"])
+def test_sim_options_round_trip(tmp_path, ext):
+    table = params.default_table()
+    path = tmp_path / f"p{ext}"
+    opts = {"contact.legs": "shanks", "reflex.stance_threshold": 78.5}
+    params.save(path, table.nominal, table, "header", sim_options=opts)
+    assert params.load_sim_options(path) == opts
+    np.testing.assert_allclose(params.load(path, table), table.nominal)
+    bare = tmp_path / f"q{ext}"
+    params.save(bare, table.nominal, table)
+    assert params.load_sim_options(bare) == {}

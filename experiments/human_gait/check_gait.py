@@ -5,7 +5,9 @@ gait metrics, and the targets of ``reflex_mjx.gaitlab.TARGETS``. Writes one JSON
 line per (file, dt) and prints a table.
 
     python experiments/human_gait/check_gait.py assets/params/walk_1p3.toml \
-        --dt 0.0005 0.00025 --out results/check.jsonl [--set contact.legs=ankles]
+        --dt 0.0005 0.00025 --out results/check.jsonl [--set contact.legs=none]
+
+The model options come from each file's [sim_options] table, then --set.
 """
 
 import argparse
@@ -22,15 +24,15 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE")
     ap.add_argument("--out", default=None, help="JSON lines file")
     args = ap.parse_args(argv)
-    from reflex_mjx import api, gait, gaitlab, sim
+    from reflex_mjx import api, gait, gaitlab, params, sim
     from reflex_mjx.cli import _parse_sets
 
-    opts = _parse_sets(args.set)
     rows = []
     for dt in args.dt:
-        cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
         every = max(1, int(round(0.002 / dt)))
         for path in args.params:
+            opts = {**params.load_sim_options(path), **_parse_sets(args.set)}
+            cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
             t0 = time.time()
             res = api.simulate(path, duration=args.duration, cfg=cfg, record_every=every)
             s = dict(res.summary)
