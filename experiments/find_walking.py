@@ -21,14 +21,17 @@ PRESETS = {
     "human": ("contact.legs=shanks", "cost.w_width=100", "cost.w_grf=100",
               "cost.w_stop=0.2", "cost.shaping_branches=steady"),
 }
+# the human preset shapes steady walkers only, so its 20 s stage runs longer
+PRESET_STAGES = {"paper": "4:150,10:150,20:100", "human": "4:150,10:150,20:300"}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/walk")
     ap.add_argument("--start", default=None, help="parameter file to start from")
-    ap.add_argument("--stages", default="4:150,10:150,20:100",
-                    help="comma list duration_s:generations")
+    ap.add_argument("--stages", default=None,
+                    help="comma list duration_s:generations (default: the preset's, "
+                         + "; ".join(f"{k} {v}" for k, v in PRESET_STAGES.items()) + ")")
     ap.add_argument("--popsize", type=int, default=32)
     ap.add_argument("--sigma", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=0)
@@ -57,6 +60,8 @@ def main(argv=None):
     ap.add_argument("--cpu-devices", type=int, default=0,
                     help="split the CPU into this many host devices")
     args = ap.parse_args(argv)
+    if args.stages is None:
+        args.stages = PRESET_STAGES[args.preset]
     if args.cpu_devices > 1:
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                    f" --xla_force_host_platform_device_count={args.cpu_devices}")

@@ -7,13 +7,14 @@ from reflex_mjx import api, params, sim
 
 WALK = params.ASSETS / "params" / "walk_1p3.toml"
 FUSED = sim.with_options(sim.SimConfig(), pipeline="fused")  # the package default
+WALK_CFG = sim.with_options(FUSED, **params.load_sim_options(WALK))  # the file's model
 
 
 @pytest.mark.slow
 def test_shipped_parameters_walk_20_s_steadily_at_1p3():
     """What `reflex-mjx simulate --params assets/params/walk_1p3.toml --duration 20`
     must show: the full 20 s, the paper's steady-gait test, 1.3 +- 0.1 m/s forward."""
-    res = api.simulate(str(WALK), duration=20.0, record_every=0, cfg=FUSED)
+    res = api.simulate(str(WALK), duration=20.0, record_every=0, cfg=WALK_CFG)
     s = res.summary
     assert not s["fell"]
     assert s["steady"] and s["n_steady_steps"] >= 6
@@ -35,7 +36,7 @@ def test_shipped_gait_is_steady_from_perturbed_initial_states():
     vec = params.load(WALK)
     off = optimize.replica_offsets(table, 4, 0.01, seed=7)
     pop = np.clip(vec[None] + off, table.lo, table.hi)
-    out = api.simulate_batch(pop, duration=20.0, cfg=FUSED)
+    out = api.simulate_batch(pop, duration=20.0, cfg=WALK_CFG)
     assert not np.any(np.asarray(out["fell"]))
     assert np.all(np.asarray(out["steady"]))
 
@@ -47,8 +48,34 @@ def test_shipped_gait_walks_at_finer_time_steps(dt):
     steps (whose outcomes agree with each other, benchmarks/RESULTS.md) it still
     walks the 20 s steadily near 1.3 m/s."""
     res = api.simulate(str(WALK), duration=20.0, record_every=0,
-                       cfg=sim.with_options(FUSED, dt=dt))
+                       cfg=sim.with_options(WALK_CFG, dt=dt))
     s = res.summary
     assert not s["fell"]
     assert s["steady"] and s["n_steady_steps"] >= 6
     assert 1.2 <= s["speed_mps"][0] <= 1.4
+
+
+# Targets of the human-like gait issue that the shipped gait does not reach (measured;
+# experiments/README.md, "Human-like gait", says by how much and why). Every other
+# target of reflex_mjx.gaitlab.TARGETS must hold at both time steps.
+KNOWN_MISSES = frozenset()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.0005, 0.00025])
+def test_shipped_gait_meets_the_human_like_targets(dt):
+    """`reflex-mjx simulate --params assets/params/walk_1p3.toml --duration 20` at
+    0.5 ms and 0.25 ms, with the file's model options, against every target of
+    gaitlab.TARGETS (speed, step width, ankle gap, ML medial part, double hump,
+    AP peaks, knee stop, stance, cadence, CoT, GRF correlations)."""
+    from reflex_mjx import gait, gaitlab
+
+    cfg = sim.with_options(WALK_CFG, dt=dt)
+    res = api.simulate(str(WALK), duration=20.0, cfg=cfg,
+                       record_every=max(1, int(round(0.002 / dt))))
+    s = dict(res.summary)
+    s.update(gait.metrics(res.record, cfg))
+    checks = {c["name"]: c for c in gaitlab.check_targets(s)}
+    failed = {n: c["value"] for n, c in checks.items()
+              if not c["ok"] and n not in KNOWN_MISSES}
+    assert not failed, failed
