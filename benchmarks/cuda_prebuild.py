@@ -34,7 +34,7 @@ def main() -> int:
     a = ap.parse_args()
     env = sim.make_env(sim.SimConfig(pipeline="fused"))
     phys = sim.default_phys()
-    x = params_lib.load("assets/params/walk_1p3.toml")
+    x = params_lib.load("assets/params/walk_1p3_tightrope.toml")
     pv = jnp.asarray(jnp.stack([x, x]), jnp.float32)
     s = jax.vmap(sim.init_state, (None, 0, None))(env, pv, phys)
     t = time.perf_counter()

@@ -16,7 +16,7 @@ import sys, jax, jax.numpy as jnp
 from reflex_mjx import cukernel, kernel, params, sim
 env = sim.make_env(sim.SimConfig(pipeline="fused"))
 phys = sim.default_phys()
-x = jnp.asarray(params.load("assets/params/walk_1p3.toml")[None], jnp.float32)
+x = jnp.asarray(params.load("assets/params/walk_1p3_tightrope.toml")[None], jnp.float32)
 s = jax.vmap(sim.init_state, (None, 0, None))(env, x, phys)
 open(sys.argv[1], "w").write(cukernel.emit_source(kernel.StepPlan.for_batch(env, x, phys, s))[0])
 PY

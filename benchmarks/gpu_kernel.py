@@ -40,7 +40,7 @@ from reflex_mjx import params as params_lib
 def population(batch: int, spread: float, seed: int = 0) -> jnp.ndarray:
     """The shipped gait, perturbed in the unit box so that walkers differ."""
     table = params_lib.default_table()
-    x = params_lib.load("assets/params/walk_1p3.toml", table)
+    x = params_lib.load("assets/params/walk_1p3_tightrope.toml", table)
     z = np.asarray(params_lib.to_unit(x, table))
     rng = np.random.default_rng(seed)
     zs = np.clip(z + spread * rng.standard_normal((batch, z.size)), 0, 1)

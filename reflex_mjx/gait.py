@@ -113,6 +113,22 @@ def heading(qpos: np.ndarray) -> np.ndarray:
     return f / np.maximum(np.linalg.norm(f, axis=-1, keepdims=True), 1e-9)
 
 
+PROGRESSION_HALF_S = 0.55  # half window of the line of progression [s] (about a step)
+
+
+def progression(t_query, t: np.ndarray, com: np.ndarray,
+                half: float = PROGRESSION_HALF_S) -> np.ndarray:
+    """(k, 2) unit line of progression at times ``t_query``: the direction of the
+    COM's horizontal displacement from t - half to t + half (clamped to the
+    record). Unlike the trunk heading it does not swing with the trunk's yaw."""
+    tq = np.atleast_1d(np.asarray(t_query, float))
+    a = _interp(np.clip(tq - half, t[0], t[-1]), t, com[:, :2])
+    b = _interp(np.clip(tq + half, t[0], t[-1]), t, com[:, :2])
+    d = b - a
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.where(n > 1e-6, d / np.maximum(n, 1e-12), np.array([1.0, 0.0]))
+
+
 def foot_positions(qpos: np.ndarray) -> np.ndarray:
     """(n, 2, 3) foot positions [m], left/right: mean of the heel and ball sites."""
     p = site_positions(qpos, ("heel_l", "ball_l", "heel_r", "ball_r"))
@@ -445,9 +461,11 @@ def _lab_metrics(out: dict, ev: dict, t, r, sel_strides, curves, cycle) -> None:
     window = (t >= t_a) & (t <= t_b)
     q = r["qpos"]
     ankles = site_positions(q, ("ankle_l", "ankle_r"))
-    gap = gaitlab.lateral_ankle_gap(ankles, heading(q))
+    fwd = progression(t, t, r["com"])
+    gap = gaitlab.lateral_ankle_gap(ankles, fwd)
+    passing = np.abs(gaitlab.ap_ankle_distance(ankles, fwd)) < gaitlab.PASS_AP_M
     out["min_lateral_ankle_gap_m"], out["mean_min_lateral_ankle_gap_m"] = (
-        gaitlab.min_gap_in_single_support(gap, ev["on"], window))
+        gaitlab.min_gap_in_single_support(gap, ev["on"], window & passing))
     stops = gaitlab.stop_fractions(q, window)
     out["joint_stop_fraction"] = stops
     out["knee_stop_fraction"] = stops["knee"]
@@ -498,7 +516,7 @@ def _steps(out: dict, ev: dict, t, r, t0: float) -> None:
     mask = steady_selection(times, t0, n_min=3)
     q = _interp(times, t, r["qpos"])
     feet = foot_positions(q)  # (k, 2, 3)
-    fwd_all = heading(q)  # (k, 2)
+    fwd_all = progression(times, t, r["com"])  # (k, 2) line of progression
     widths, step_len = [], []
     for k in range(len(seq) - 1):
         (_, sa), (_, sb) = seq[k], seq[k + 1]

@@ -19,8 +19,10 @@ the analysed stances of both feet, ML and the free moment mirrored per foot):
   centre of pressure, in the foot's mirrored frame (the right foot's world z, the
   left foot's opposite), so that left and right add instead of cancelling;
 * lateral ankle gap: the distance from the right ankle to the left one across the
-  trunk heading (+ when the left ankle is on the left); its minimum over single
-  support is how close the swing ankle passes the stance ankle (< 0: crossed);
+  line of progression (+ when the left ankle is on the left); its minimum over
+  the single-support samples where the ankles pass each other (less than
+  ``PASS_AP_M`` apart along the progression) is how close the swing ankle passes
+  the stance ankle (< 0: the legs have crossed);
 * joint angles in the clinical convention: hip flexion, hip adduction, knee
   flexion, ankle dorsiflexion (+), the hip relative to the trunk [rad];
 * time in a joint stop: samples beyond the soft limit of spec D.4;
@@ -38,6 +40,7 @@ import numpy as np
 from reflex_mjx import constants, energy, joints
 
 IMPACT_PCT = 5.0  # [% stance] window of the impact transient
+PASS_AP_M = 0.10  # [m] the ankles pass each other when closer than this along the walk
 BASAL_W_PER_KG = 1.2  # [W/kg] basal rate for a gross CoT (Uchida 2016, as in SCONE)
 ANGLES = ("hip_flexion", "hip_adduction", "knee_flexion", "ankle_dorsiflexion")
 # clinical angle = sign * MuJoCo hinge angle, in LEG_JOINTS order (abd, flex, knee, ankle)
@@ -139,6 +142,11 @@ def lateral_ankle_gap(ankles: np.ndarray, fwd: np.ndarray) -> np.ndarray:
     """
     left = np.stack([-fwd[:, 1], fwd[:, 0]], axis=-1)
     return np.sum((ankles[:, 0, :2] - ankles[:, 1, :2]) * left, axis=-1)
+
+
+def ap_ankle_distance(ankles: np.ndarray, fwd: np.ndarray) -> np.ndarray:
+    """(n,) distance of the left ankle ahead of the right one along ``fwd`` [m]."""
+    return np.sum((ankles[:, 0, :2] - ankles[:, 1, :2]) * fwd, axis=-1)
 
 
 def min_gap_in_single_support(gap: np.ndarray, on: np.ndarray, window: np.ndarray

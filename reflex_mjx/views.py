@@ -124,7 +124,7 @@ def plot_views(path, record, m: dict, title: str = "") -> Path:
     # lateral ankle positions over the walk in the heading frame
     if t.size:
         ank = gait.site_positions(r["qpos"], ("ankle_l", "ankle_r"))
-        fwd = gait.heading(r["qpos"])
+        fwd = gait.progression(t, t, r["com"])
         left = np.stack([-fwd[:, 1], fwd[:, 0]], -1)
         mid = 0.5 * (ank[:, 0, :2] + ank[:, 1, :2])
         gap = gaitlab.lateral_ankle_gap(ank, fwd)
@@ -136,8 +136,8 @@ def plot_views(path, record, m: dict, title: str = "") -> Path:
         ax_l.axhline(0.0, color="0.5", lw=0.6)
         ax_l.legend(fontsize=8, loc="upper right")
     g = m.get("min_lateral_ankle_gap_m")
-    ax_l.set_title("Lateral ankle positions across the heading [cm]"
-                   + (f"; min gap in single support {100 * g:.1f} cm" if g is not None
+    ax_l.set_title("Lateral ankle positions across the line of progression [cm]"
+                   + (f"; min gap passing in single support {100 * g:.1f} cm" if g is not None
                       else "") + "\n(gap < 0: the legs have passed through each other)",
                    fontsize=9)
     ax_l.set_xlabel("time [s]")

@@ -90,7 +90,7 @@ def walk_2s():
     from reflex_mjx import sim
 
     phys = sim.default_phys()
-    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
+    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3_tightrope.toml"), jnp.float32)
     n = sim.n_steps_for(2.0, 5e-4)
 
     class Walks(dict):
@@ -125,7 +125,7 @@ def perturbed(fused):
     from reflex_mjx import sim
 
     env, phys = fused
-    x = params.load("assets/params/walk_1p3.toml")
+    x = params.load("assets/params/walk_1p3_tightrope.toml")
     pv = jnp.asarray(np.stack([x, x * 1.01, x * 0.99]), jnp.float32)
     s = jax.jit(jax.vmap(lambda p: sim.init_state(env, p, phys)))(pv)
     rng = np.random.default_rng(1)

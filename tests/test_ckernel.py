@@ -51,7 +51,7 @@ def test_c_rollout_agrees_with_xla(fused, walk_2s):
     2 s and 20 s the C kernel and the fused XLA step agree as closely as the
     fused and lean XLA pipelines (benchmarks/RESULTS.md)."""
     env, phys = fused
-    x = params_lib.load("assets/params/walk_1p3.toml")
+    x = params_lib.load("assets/params/walk_1p3_tightrope.toml")
     got = jax.jit(ckernel.make_population_eval(env, phys, sim.n_steps_for(2.0, 5e-4)))(
         jnp.asarray(x[None], jnp.float32))
     ref = walk_2s["mjx", 1]

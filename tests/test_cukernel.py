@@ -175,7 +175,7 @@ def test_cuda_evaluation_lowers_to_one_kernel_call(fused, monkeypatch):
     monkeypatch.setattr(cukernel, "_arch", lambda: "90")
     from reflex_mjx import params
 
-    x = params.load(params.ASSETS / "params" / "walk_1p3.toml")
+    x = params.load(params.ASSETS / "params" / "walk_1p3_tightrope.toml")
     x = jnp.asarray(np.repeat(np.asarray(x)[None], 40, 0), jnp.float32)
     info: dict = {}
     ev = cukernel.make_population_eval(env, phys, 20, info=info)

@@ -117,3 +117,18 @@ def test_curve_agreement():
     assert r == pytest.approx(1.0) and rmse == pytest.approx(np.sqrt(np.mean(fz**2)))
     r, _ = gaitlab.curve_agreement(fz[::-1] * 0 + PCT, -PCT)
     assert r == pytest.approx(-1.0)
+
+
+def test_line_of_progression_ignores_trunk_yaw():
+    from reflex_mjx import gait
+
+    t = np.linspace(0.0, 4.0, 401)
+    com = np.stack([1.3 * t, 0.02 * np.sin(2 * np.pi * t), np.ones_like(t)], -1)
+    fwd = gait.progression(t, t, com)
+    np.testing.assert_allclose(fwd[:, 0], 1.0, atol=1e-3)
+    ank = np.zeros((2, 2, 3))
+    ank[:, 0] = [[0.3, 0.05, 0], [0.0, 0.05, 0]]  # left 30 cm ahead, then beside
+    ank[:, 1] = [[0.0, -0.05, 0], [0.0, -0.05, 0]]
+    f2 = np.tile([[1.0, 0.0]], (2, 1))
+    np.testing.assert_allclose(gaitlab.ap_ankle_distance(ank, f2), [0.3, 0.0])
+    np.testing.assert_allclose(gaitlab.lateral_ankle_gap(ank, f2), [0.1, 0.1])

@@ -141,7 +141,7 @@ def test_check_dts_validation():
 def test_check_dts_cost_is_worst_over_step_sizes(tmp_path):
     import jax
 
-    walk = params.load(params.ASSETS / "params" / "walk_1p3.toml")
+    walk = params.load(params.ASSETS / "params" / "walk_1p3_tightrope.toml")
     cfg = _cfg(check_dts=(0.001,), duration=1.0)
     opt = optimize.Optimizer(cfg, walk, tmp_path / "c", log=lambda *_: None)
     env_f, n_f = opt.check_envs[0]

@@ -341,7 +341,7 @@ def test_fd_agreement_switch_free_window():
     if not jax.config.jax_enable_x64:
         pytest.skip("needs JAX_ENABLE_X64=1")
     cfg = sim.SimConfig()
-    vec = params.load(params.ASSETS / "params" / "walk_1p3.toml")
+    vec = params.load(params.ASSETS / "params" / "walk_1p3_tightrope.toml")
     chunk = 10
     w = sensitivity._Walker(cfg, vec, chunk=chunk)
     _, tr, _ = w.rollout(240)  # 1.2 s

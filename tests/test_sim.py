@@ -179,7 +179,7 @@ def test_lean_pipeline_matches_mjx_reference(walk_2s):
 def test_scan_unrolling_changes_nothing(walk_2s):
     """The 2 s walk with the rollout's scan unrolled by 2 equals the plain one."""
     phys = sim.default_phys()
-    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3.toml"), jnp.float32)
+    pv = jnp.asarray(params.load(params.ASSETS / "params" / "walk_1p3_tightrope.toml"), jnp.float32)
     e = sim.make_env(sim.with_options(sim.SimConfig(), pipeline="lean"))
     got = jax.jit(lambda p: sim.evaluate(e, p, phys, sim.n_steps_for(2.0, 5e-4), unroll=2))(pv)
     for k in ("distance_m", "energy_J", "cot"):
@@ -210,7 +210,8 @@ def test_fused_pipeline_matches_mjx_reference(walk_2s):
     assert int(out["fused"]["n_strikes"]) == int(out["mjx"]["n_strikes"])
 
 
-@pytest.mark.parametrize("pipeline", ["lean", pytest.param("fused", marks=pytest.mark.slow)])
+@pytest.mark.slow  # 1-3 min of compiling; tests/test_contact.py checks the force law
+@pytest.mark.parametrize("pipeline", ["lean", "fused"])
 def test_shank_contact_wrench_matches_mujoco_c(phys, nominal, pipeline, fast_compile):
     """With contact.legs="shanks" and the shanks overlapping (both hips adducted,
     walker lifted off the ground) the shanks push each other apart; the step maps
