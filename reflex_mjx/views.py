@@ -136,9 +136,10 @@ def plot_views(path, record, m: dict, title: str = "") -> Path:
         ax_l.axhline(0.0, color="0.5", lw=0.6)
         ax_l.legend(fontsize=8, loc="upper right")
     g = m.get("min_lateral_ankle_gap_m")
-    ax_l.set_title("Lateral ankle positions across the line of progression [cm]"
-                   + (f"; min gap passing in single support {100 * g:.1f} cm" if g is not None
-                      else "") + "\n(gap < 0: the legs have passed through each other)",
+    ax_l.set_title("Lateral ankle positions across the line of progression [cm]\n"
+                   + (f"min gap while passing, single support: {100 * g:.1f} cm; "
+                      if g is not None else "")
+                   + "gap < 0: the legs have crossed",
                    fontsize=9)
     ax_l.set_xlabel("time [s]")
     ax_l.set_ylabel("lateral position [cm]")
