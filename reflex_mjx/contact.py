@@ -275,14 +275,12 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     else:
         depth_eff = jnp.maximum(depth, 0.0)
     fac = 1.0 - zdot / cp.zdot_max
-    if math.isfinite(opts.normal_factor_max):
-        capped = fac > opts.normal_factor_max
+    linear = fac > 0.0  # where F_n depends on zdot (its damping part is implicit)
+    if math.isfinite(opts.normal_factor_max):  # a bound: no zdot dependence above it
+        linear = linear & (fac <= opts.normal_factor_max)
         fac = jnp.minimum(fac, opts.normal_factor_max)
-        fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
-        damping = jnp.where((fac > 0.0) & ~capped, cp.k_z * depth_eff / cp.zdot_max, 0.0)
-    else:
-        fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
-        damping = jnp.where(fac > 0.0, cp.k_z * depth_eff / cp.zdot_max, 0.0)
+    fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
+    damping = jnp.where(linear, cp.k_z * depth_eff / cp.zdot_max, 0.0)
     in_contact = depth > 0.0
     fn_pt = jnp.broadcast_to(0.5 * fn[..., None], fn.shape + (2,))  # (2, 2, 2) per point
 

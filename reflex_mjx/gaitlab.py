@@ -3,7 +3,7 @@ joint-stop time, energy by muscle, and agreement with human curves.
 
 Works on the numpy record of a walk (:class:`reflex_mjx.sim.Record`) through the
 events of :func:`reflex_mjx.gait.events`; :func:`reflex_mjx.gait.metrics` merges
-:func:`metrics` into its result. Everything is numpy and MuJoCo C.
+these quantities into its result. Everything is numpy and MuJoCo C.
 
 Definitions (stance 0 % = heel strike, 100 % = toe-off; curves are the means over
 the analysed stances of both feet, ML and the free moment mirrored per foot):

@@ -213,6 +213,13 @@ def from_mapping(values: Mapping[str, float], table: ParamTable | None = None) -
     return validate(v, table)
 
 
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ParamError(f"{path}: malformed JSON ({e.msg} at line {e.lineno})") from None
+
+
 def load(path: str | os.PathLike, table: ParamTable | None = None) -> np.ndarray:
     """Load a parameter file (TOML or JSON, see module doc) into a validated vector."""
     table = table or default_table()
@@ -220,10 +227,7 @@ def load(path: str | os.PathLike, table: ParamTable | None = None) -> np.ndarray
     if not path.is_file():
         raise ParamError(f"parameter file not found: {path}")
     if path.suffix.lower() == ".json":
-        try:
-            raw = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise ParamError(f"{path}: malformed JSON ({e.msg} at line {e.lineno})") from None
+        raw = _read_json(path)
         if not isinstance(raw, Mapping):
             raise ParamError(f"{path}: expected a JSON object")
         if "vector" in raw:
@@ -244,10 +248,7 @@ def load_sim_options(path: str | os.PathLike) -> dict:
     if not path.is_file():
         raise ParamError(f"parameter file not found: {path}")
     if path.suffix.lower() == ".json":
-        try:
-            raw = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise ParamError(f"{path}: malformed JSON ({e.msg} at line {e.lineno})") from None
+        raw = _read_json(path)
         opts = raw.get(SIM_OPTIONS, {}) if isinstance(raw, Mapping) else {}
     else:
         opts = _read_toml(path).get(SIM_OPTIONS, {})

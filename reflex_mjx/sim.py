@@ -596,7 +596,9 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     f_foot = jnp.sum(f_pts, axis=1)  # (2, 3) at the feet's COMs
     tau_foot = jnp.sum(jnp.cross(p_pts - d.xipos[feet][:, None, :], f_pts), axis=1)
     ankles = np.array([e[2] for e in sp.edge_sites])  # hip, knee, ankle, heel, ball
-    p_ank, v_ank = _site_vel(d, sp, ankles, feet)
+    shaping_on = cost.shaping_enabled(cfg.cost)
+    if shaping_on or cfg.contact.legs != "none":  # not on the paper model's hot path
+        p_ank, v_ank = _site_vel(d, sp, ankles, feet)
     shank_wrench = None
     if cfg.contact.legs == "ankles":  # leg-leg contact at the ankles (a foot-body force)
         f_leg = contact.leg_force(p_ank, v_ank, cfg.contact)
@@ -651,7 +653,6 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     # ---- joint torques: muscles + soft limits, one conversion to MuJoCo signs
     tau_lim, lim_damping = joints.limit_torque(phi, phid, phys.limits)
     tau_phi = muscle.paper_joint_torques(mout.force, arm) + tau_lim
-    shaping_rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading)
     qfrc = vec.place(constants.NV, constants.QVEL_HINGE0,
                      joints.paper_torque_to_generalized(tau_phi).reshape(-1))
     damping = vec.place(constants.NV, constants.QVEL_HINGE0, lim_damping.reshape(-1))
@@ -680,7 +681,10 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
         data=d, muscle=mstate, contact=cstate, reflex=rstate, buf_long=s.buf_long,
         buf_mid=s.buf_mid, buf_short=s.buf_short, steady=sstate, i=s.i + 1, alive=alive,
         fall_time=s.fall_time + dt * alive, energy=s.energy + dt * power * alive,
-        com0=s.com0, h0=s.h0, shaping=s.shaping + dt * shaping_rate * alive)
+        com0=s.com0, h0=s.h0, shaping=s.shaping)
+    if shaping_on:  # the search-shaping integrals (all zero with the paper's cost)
+        rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading)
+        new = new.replace(shaping=s.shaping + dt * rate * alive)
     # a fallen or diverged walker is frozen: its state stops changing (a delay
     # line then gets back the sample it just gave, so only one slot is selected)
     keep = alive > 0.5
