@@ -9,7 +9,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "api", "bench", "cache", "cli", "constants", "contact", "cost", "delay",
-    "distributed", "dynamics", "energy", "gait", "gaitlab", "human", "joints",
+    "distributed", "dynamics", "energy", "gait", "gaitlab", "gradient", "gradient_cmd",
+    "human", "joints",
     "kernels", "model", "muscle", "optimize", "params", "plots", "population", "reflex",
     "report", "rigid", "scenario", "sensitivity", "sensitivity_cmd", "sim", "steady",
     "types", "vec", "video", "views",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -210,7 +211,7 @@ def cmd_optimize(args) -> int:
     kw = dict(cfg_file)
     for k in ("popsize", "generations", "sigma", "seed", "duration", "checkpoint_every",
               "restart", "stagnation", "dt", "max_wall_s", "chunk", "n_runs",
-              "robust", "robust_noise", "unroll", "step_kernel"):
+              "robust", "robust_noise", "unroll", "step_kernel", "slope"):
         v = getattr(args, k, None)
         if v is not None:
             kw[k] = v
@@ -295,6 +296,8 @@ def cmd_report(args) -> int:
 
 
 def cmd_sensitivity(args) -> int:
+    if args.estimator == "smoothed":
+        return _sensitivity_smoothed(args)
     # float64 must be on before any model or array is built (--fd-check)
     import jax
 
@@ -389,6 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive("duration"))
     p.add_argument("--dt", type=_positive("dt"))
     p.add_argument("--v-target", type=float, nargs=2, metavar=("VX", "VY"))
+    p.add_argument("--slope", type=float, help="search on an incline (rise over run, "
+                   "+ uphill)")
     p.add_argument("--groups", help="comma list of sagittal,lateral,initial")
     p.add_argument("--checkpoint-every", dest="checkpoint_every", type=_pos_int("n"))
     p.add_argument("--restart", choices=("none", "ipop"))
@@ -470,8 +475,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sensitivity",
                        help="Jacobian of gait outcomes w.r.t. control and physical params")
     p.add_argument("--params", default=None, help="parameter file (.toml/.json)")
+    p.add_argument("--estimator", choices=("exact", "smoothed"), default="exact",
+                   help="exact: automatic differentiation of a horizon from the "
+                        "warm-up state (--width); smoothed: the gradient of the "
+                        "Gaussian-smoothed speed and CoT from --samples antithetic "
+                        "pairs of whole rollouts in one batched call")
     p.add_argument("--strides", type=_positive("strides"), default=1.0,
-                   help="horizon in strides (1-3; 1.1 s each unless measured)")
+                   help="horizon in strides (exact: 1-3; 1.1 s each unless measured)")
     p.add_argument("--warmup", type=float, default=1.0,
                    help="warm-up rollout before the horizon [s] (0: start at init)")
     p.add_argument("--width", type=float, default=0.1,
@@ -483,6 +493,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma list of widths for the FD table (default 0,0.03,0.1)")
     p.add_argument("--fd-horizon", dest="fd_horizon", type=_positive("fd-horizon"),
                    default=None, help="horizon of the FD width table [s] (default: all)")
+    p.add_argument("--samples", type=int, default=256,
+                   help="smoothed: antithetic sample pairs K (2K walkers)")
+    p.add_argument("--sigma", type=float, default=1e-3,
+                   help="smoothed: smoothing scale, as a part of each parameter's range")
+    p.add_argument("--method", choices=("regression", "mean"), default="regression",
+                   help="smoothed: least-squares fit of the pair differences, or "
+                        "their plain mean")
+    p.add_argument("--fd-samples", dest="fd_samples", type=int, default=16,
+                   help="smoothed --fd-check: offsets that the smoothed finite changes "
+                        "average over")
+    p.add_argument("--seed", type=int, default=0, help="smoothed: directions' seed")
+    p.add_argument("--step-kernel", dest="step_kernel", default="auto",
+                   choices=("auto", "on", "off", "c", "cuda", "triton"),
+                   help="smoothed: how the batch is simulated")
     p.add_argument("--mode", choices=("rev", "fwd"), default="rev",
                    help="reverse (5 VJPs, default) or forward (one JVP per parameter)")
     p.add_argument("--block", type=int, default=None,
@@ -493,6 +517,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/sensitivity", help="output directory")
     p.set_defaults(fn=cmd_sensitivity)
     return ap
+
+
+def _sensitivity_smoothed(args) -> int:
+    from reflex_mjx import api, gradient_cmd
+
+    if args.samples < 1:
+        raise UserError(f"samples must be >= 1, got {args.samples}")
+    if not (args.sigma > 0 and math.isfinite(args.sigma)):
+        raise UserError(f"sigma must be positive, got {args.sigma}")
+    if not args.warmup >= 0:
+        raise UserError(f"warmup must be >= 0, got {args.warmup}")
+    if args.method == "regression" and args.samples <= 48:
+        raise UserError(f"the regression estimator needs more than 48 sample pairs, got "
+                        f"{args.samples} (or use --method mean)")
+    cfg = _sim_cfg(args)
+    vec = api.load_params(args.params)
+    try:
+        s = gradient_cmd.run(vec, args.out, strides=args.strides, warmup=args.warmup,
+                             samples=args.samples, sigma=args.sigma, method=args.method,
+                             cfg=cfg, step_kernel=args.step_kernel, fd=args.fd_check,
+                             fd_samples=args.fd_samples, seed=args.seed,
+                             log=lambda m: print(m, file=sys.stderr))
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    y = s["outcomes"]
+    print(f"smoothed gradient over {s['horizon_s']:.2f} s after {s['warmup_s']:g} s: speed "
+          f"{y['speed']:.3f} m/s, CoT {y['cot']:.3f} J/(kg m); {s['wall_gradient_s']:.1f} s "
+          f"a gradient ({s['wall_gradient_first_s']:.1f} s with compile) -> "
+          f"{Path(args.out) / 'sensitivity.csv'}")
+    if "fd_check" in s:
+        for kind in ("plain", "smoothed"):
+            for h, by in s["fd_check"][kind].items():
+                print(f"  {kind:8s} step {h:>6s}: " + ", ".join(
+                    f"{o} r {a['pearson']:.2f} signs {a['top_sign_agree']}/{a['top_n']}"
+                    if a["pearson"] is not None else f"{o} r n/a" for o, a in by.items()))
+    return 0
 
 
 def _setup_devices(argv) -> None:

@@ -265,11 +265,18 @@ TARGETS = (
 )
 
 
-def check_targets(summary: dict) -> list[dict]:
+SPEED_TOLERANCE = 0.05  # m/s: the speed target is v_target +- this
+
+
+def check_targets(summary: dict, v_target: float = 1.3) -> list[dict]:
     """Each target of :data:`TARGETS` for a walk's summary (``summary.json`` of
-    ``reflex-mjx simulate``, gait metrics merged): name, value, lo, hi, ok."""
+    ``reflex-mjx simulate``, gait metrics merged): name, value, lo, hi, ok. The speed
+    range is ``v_target`` +- :data:`SPEED_TOLERANCE` (1.25-1.35 m/s at 1.3)."""
     rows = []
     for name, key, lo, hi in TARGETS:
+        if name.startswith("forward speed"):
+            lo, hi = (round(v_target - SPEED_TOLERANCE, 6),
+                      round(v_target + SPEED_TOLERANCE, 6))
         v = key(summary) if callable(key) else summary.get(key)
         v = _fl(v)
         ok = v is not None and (lo is None or v >= lo) and (hi is None or v <= hi)

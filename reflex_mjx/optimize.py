@@ -37,6 +37,7 @@ from evosax.algorithms import CMA_ES
 from reflex_mjx import population, sim
 from reflex_mjx import params as params_lib
 from reflex_mjx.kernels import select
+from reflex_mjx.scenario import MAX_SLOPE
 
 
 
@@ -84,6 +85,8 @@ class OptimizeConfig:
         (benchmarks/RESULTS.md, time step).
       unroll: ``lax.scan`` unroll factor of the rollout (None =
         :func:`reflex_mjx.population.default_unroll`).
+      slope: ground incline as rise over run (+ uphill along +x); 0 = level. The
+        walker is searched on this plane (``sim.default_phys``'s slope).
       step_kernel: how the population is evaluated
         (:func:`reflex_mjx.kernels.select.step_kernel_kind`):
         "auto" (default), "on", "off" (the XLA step), or a kernel by name: "c"
@@ -112,6 +115,7 @@ class OptimizeConfig:
     unroll: int | None = None
     check_dts: tuple = ()
     step_kernel: str = "auto"
+    slope: float = 0.0
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -138,6 +142,12 @@ class OptimizeConfig:
             if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
                 raise ValueError(f"check_dts must be positive time steps, got {h!r}")
         select.check_step_kernel_mode(self.step_kernel)
+        if not (math.isfinite(self.slope) and abs(self.slope) <= MAX_SLOPE):
+            raise ValueError(f"slope must be a rise over run within +-{MAX_SLOPE}, "
+                             f"got {self.slope}")
+        if "cost.v_target" in dict(self.sim_options):
+            raise ValueError("give the target speed as v_target, not as the "
+                             "cost.v_target option")
         if self.n_runs > 1 and self.restart != "none":
             raise ValueError("several runs at once (n_runs > 1) need restart='none'")
 
@@ -247,7 +257,7 @@ class Optimizer:
                                    **dict(cfg.sim_options))
         self.sim_cfg = sim_cfg
         self.env = sim.make_env(sim_cfg)
-        self.phys = sim.default_phys()
+        self.phys = sim.default_phys(slope=math.atan(cfg.slope))
         self.n_steps = sim.n_steps_for(cfg.duration, cfg.dt)
         self.check_envs = [(sim.make_env(sim.with_options(sim_cfg, dt=float(h))),
                             sim.n_steps_for(cfg.duration, float(h))) for h in cfg.check_dts]

@@ -1,5 +1,7 @@
 """Staged CMA-ES search for steady walking at 1.3 m/s (how walk_1p3 was found).
 
+--v-target and --slope search other speeds and inclines (issue 23's speed and slope gaits).
+
 Each stage is a resumable ``reflex-mjx optimize`` run directory under --out;
 stage k starts from the best parameters of stage k-1. Re-running the script
 continues unfinished stages (``--resume`` semantics) and skips finished ones.
@@ -55,6 +57,10 @@ def main(argv=None):
     ap.add_argument("--check-dt", type=float, nargs="+", default=(),
                     help="also simulate every individual at these time steps [s]; "
                          "its cost is the worst over all rollouts")
+    ap.add_argument("--v-target", type=float, default=1.3,
+                    help="target forward speed of the cost [m/s]")
+    ap.add_argument("--slope", type=float, default=0.0,
+                    help="search on an incline of this rise over run (+ uphill)")
     ap.add_argument("--max-wall-s", type=float, default=None,
                     help="stop all stages (checkpointed) after this much wall time")
     ap.add_argument("--step-kernel", default="auto",
@@ -89,6 +95,7 @@ def main(argv=None):
                                       check_dts=tuple(args.check_dt),
                                       restart=args.restart, n_runs=args.runs,
                                       step_kernel=args.step_kernel,
+                                      v_target=(args.v_target, 0.0), slope=args.slope,
                                       sim_options=(("cost.fall_measure",
                                                     args.fall_measure),
                                                    *extra_options),

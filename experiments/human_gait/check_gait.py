@@ -22,8 +22,14 @@ def main(argv=None):
     ap.add_argument("--dt", type=float, nargs="+", default=[0.0005])
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE")
+    ap.add_argument("--slope", type=float, default=0.0,
+                    help="walk on an incline of this rise over run (+ uphill)")
+    ap.add_argument("--v-target", type=float, default=1.3,
+                    help="the speed target is this +- 0.05 m/s")
     ap.add_argument("--out", default=None, help="JSON lines file")
     args = ap.parse_args(argv)
+    import math
+
     from reflex_mjx import api, gait, gaitlab, params, sim
     from reflex_mjx.cli import _parse_sets
 
@@ -34,11 +40,13 @@ def main(argv=None):
             opts = {**params.load_sim_options(path), **_parse_sets(args.set)}
             cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
             t0 = time.time()
-            res = api.simulate(path, duration=args.duration, cfg=cfg, record_every=every)
+            res = api.simulate(path, duration=args.duration, cfg=cfg, record_every=every,
+                               phys=sim.default_phys(slope=math.atan(args.slope)))
             s = dict(res.summary)
             s.update(gait.metrics(res.record, cfg))
-            checks = gaitlab.check_targets(s)
-            row = {"params": path, "dt": dt, "options": opts, "wall_s": time.time() - t0,
+            checks = gaitlab.check_targets(s, v_target=args.v_target)
+            row = {"params": path, "dt": dt, "options": opts, "slope": args.slope,
+                   "v_target": args.v_target, "wall_s": time.time() - t0,
                    "n_ok": sum(c["ok"] for c in checks), "n_targets": len(checks),
                    "checks": checks,
                    "summary": {k: v for k, v in s.items()
