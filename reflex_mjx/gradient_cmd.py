@@ -130,9 +130,9 @@ def fd_check(ev: Evaluator, z0: np.ndarray, grad: np.ndarray, steps=FD_STEPS,
     for kind, ys in (("plain", y_fd[:1]), ("smoothed", y_fd[1:])):
         ch = [G.fd_changes(yy, d, steps)["steps"] for yy in ys]
         for h in steps:
-            central = _nanmean([c[h]["central"] for c in ch], 0)
-            plus = _nanmean([c[h]["plus"] for c in ch], 0)
-            minus = _nanmean([c[h]["minus"] for c in ch], 0)
+            central = _nanmean([c[h]["central"] for c in ch])
+            plus = _nanmean([c[h]["plus"] for c in ch])
+            minus = _nanmean([c[h]["minus"] for c in ch])
             res[kind][f"{h:g}"] = {o: {**G.agreement(grad[j] * h, central[j], names),
                                        "fd_rms": float(np.sqrt(np.nanmean(central[j]**2))),
                                        "pred_rms": float(np.sqrt(np.mean((grad[j] * h)**2))),

@@ -37,7 +37,7 @@ from evosax.algorithms import CMA_ES
 from reflex_mjx import population, sim
 from reflex_mjx import params as params_lib
 from reflex_mjx.kernels import select
-from reflex_mjx.scenario import MAX_SLOPE
+from reflex_mjx.scenario import MAX_SLOPE, push_row
 
 
 
@@ -87,6 +87,11 @@ class OptimizeConfig:
         :func:`reflex_mjx.population.default_unroll`).
       slope: ground incline as rise over run (+ uphill along +x); 0 = level. The
         walker is searched on this plane (``sim.default_phys``'s slope).
+      pushes: push scenarios that every individual is also walked through, each
+        (direction, magnitude [N], start [s], duration [s]) with the direction
+        "forward", "backward", "left", "right" (the trunk's heading frame) or a
+        3-vector; with pushes, each individual walks once unpushed and once per
+        push, and ``push_score`` ("worst" or "mean" cost over them) scores it.
       step_kernel: how the population is evaluated
         (:func:`reflex_mjx.kernels.select.step_kernel_kind`):
         "auto" (default), "on", "off" (the XLA step), or a kernel by name: "c"
@@ -116,6 +121,8 @@ class OptimizeConfig:
     check_dts: tuple = ()
     step_kernel: str = "auto"
     slope: float = 0.0
+    pushes: tuple = ()
+    push_score: str = "worst"
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -145,6 +152,20 @@ class OptimizeConfig:
         if not (math.isfinite(self.slope) and abs(self.slope) <= MAX_SLOPE):
             raise ValueError(f"slope must be a rise over run within +-{MAX_SLOPE}, "
                              f"got {self.slope}")
+        for p in self.pushes:
+            if len(p) != 4:
+                raise ValueError(f"a push is (direction, magnitude N, start s, duration s), "
+                                 f"got {p!r}")
+            push_row(p[0], float(p[1]), float(p[2]), float(p[3]))  # checks the direction
+            if not (float(p[1]) >= 0 and float(p[3]) > 0 and
+                    0 <= float(p[2]) < self.duration):
+                raise ValueError(f"push {p!r}: needs magnitude >= 0, duration > 0 and a "
+                                 f"start inside the {self.duration:g} s rollout")
+        if self.push_score not in population.PUSH_SCORES:
+            raise ValueError(f"push_score must be one of {population.PUSH_SCORES}, got "
+                             f"{self.push_score!r}")
+        if self.pushes and self.robust > 1:
+            raise ValueError("pushes and robust replicas do not combine; use one")
         if "cost.v_target" in dict(self.sim_options):
             raise ValueError("give the target speed as v_target, not as the "
                              "cost.v_target option")
@@ -255,6 +276,8 @@ class Optimizer:
         sim_cfg = sim.with_options(sim_cfg, dt=cfg.dt,
                                    **{"cost.v_target": tuple(cfg.v_target)},
                                    **dict(cfg.sim_options))
+        if cfg.pushes:
+            sim_cfg = sim.with_options(sim_cfg, pushes=True)
         self.sim_cfg = sim_cfg
         self.env = sim.make_env(sim_cfg)
         self.phys = sim.default_phys(slope=math.atan(cfg.slope))
@@ -290,9 +313,16 @@ class Optimizer:
                                              self.cfg.robust_noise, self.cfg.seed)
         unroll = self.cfg.unroll or population.default_unroll()
         sk = self.cfg.step_kernel
-        evaluate = population.make_population_eval(
-            self.env, self.phys, self.n_steps, self.n_devices, self.cfg.chunk,
-            offsets=offsets, unroll=unroll, step_kernel=sk)
+        if self.cfg.pushes:
+            rows = np.stack([np.zeros(len(sim.PUSH_FIELDS), np.float32)] + [
+                push_row(p[0], float(p[1]), float(p[2]), float(p[3]))
+                for p in self.cfg.pushes])
+            evaluate = population.make_push_population_eval(
+                self.env, self.phys, self.n_steps, rows, self.cfg.push_score, sk)
+        else:
+            evaluate = population.make_population_eval(
+                self.env, self.phys, self.n_steps, self.n_devices, self.cfg.chunk,
+                offsets=offsets, unroll=unroll, step_kernel=sk)
         if not self.check_envs:
             return evaluate
         return population.worst_of([evaluate] + [

@@ -150,6 +150,74 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
     return eval_pop
 
 
+def make_push_run(env: sim.Env, phys: sim.PhysParams, n_steps: int,
+                  step_kernel: str = "auto", batch: int | None = None):
+    """Function (pvecs (N, 48), push rows (N, 9)) -> dict of (N,) summaries
+    (:func:`reflex_mjx.sim.summarize`) of walkers that start with those
+    ``SimState.push`` rows: the step kernel that ``step_kernel`` selects for ``batch``
+    walkers, else the vmapped XLA step (in chunks on CPU). ``env.cfg.pushes`` must be
+    on. Not jitted."""
+    if not env.cfg.pushes:
+        raise ValueError("push rollouts need SimConfig.pushes = True")
+    kind = select.step_kernel_kind(env, step_kernel, batch)
+
+    def start(p, row):
+        return sim.init_state(env, p, phys).replace(push=row)
+
+    def summary(st):
+        return sim.summarize(env, st, n_steps * env.cfg.dt)
+
+    if kind is not None:
+        advance = select.backend(kind).make_advance(env, n_steps)
+
+        def run(pv, rows):
+            s = advance(pv, phys, jax.vmap(start)(pv, rows))
+            return jax.vmap(summary)(s)
+        return run
+
+    def one(p, row):
+        return summary(sim.advance(env, p, phys, start(p, row), n_steps)[0])
+
+    def run_xla(pv, rows):
+        chunk = default_chunk()
+        if chunk is None or pv.shape[0] <= chunk:
+            return jax.vmap(one)(pv, rows)
+        return jax.lax.map(lambda a: one(*a), (pv, rows), batch_size=chunk)
+    return run_xla
+
+
+PUSH_SCORES = ("worst", "mean")
+
+
+def make_push_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
+                              rows: np.ndarray, score: str = "worst",
+                              step_kernel: str = "auto"):
+    """Function (P, 48) values -> dict of (P,) summaries: every individual walked once
+    per push row of ``rows`` (R, 9) (a row of zeros walks unpushed) and scored by its
+    worst replica (``score="worst"``), or with the mean cost over the replicas and the
+    worst replica's other summaries (``"mean"``). Not jitted."""
+    if score not in PUSH_SCORES:
+        raise ValueError(f"push score must be one of {PUSH_SCORES}, got {score!r}")
+    rr = jnp.asarray(rows, jnp.float32)
+    r = rr.shape[0]
+    runs: dict = {}
+
+    def evaluate(pop):
+        n = pop.shape[0]
+        if n not in runs:
+            runs[n] = make_push_run(env, phys, n_steps, step_kernel, n * r)
+        out = runs[n](jnp.repeat(pop, r, axis=0), jnp.tile(rr, (n, 1)))
+        out = {k: out[k] for k in SUMMARY_KEYS}
+        worst = worst_replica(out, n, r)
+        if score == "mean":
+            cost = out["cost"].reshape(n, r)
+            cost = jnp.where(jnp.isfinite(cost), cost, jnp.inf)
+            worst = {**worst, "cost": jnp.mean(cost, axis=1)}
+        return worst
+
+    return evaluate
+
+
 def sanitize(fitness: jax.Array, worst: float) -> jax.Array:
     """Replace non-finite fitness by the worst finite cost."""
     return jnp.where(jnp.isfinite(fitness), fitness, worst)

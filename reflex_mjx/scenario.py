@@ -262,34 +262,13 @@ def run_pushes(vec, cfg, phys, pushes: np.ndarray, duration: float,
     import jax.numpy as jnp
 
     from reflex_mjx import population, sim
-    from reflex_mjx.kernels import select
 
     cfg = sim.with_options(cfg, pushes=True)
     env = sim.make_env(cfg)
     n_steps = sim.n_steps_for(duration, cfg.dt)
     pv = jnp.asarray(np.tile(np.asarray(vec, np.float32), (len(pushes), 1)))
     rows = jnp.asarray(pushes, jnp.float32)
-    kind = select.step_kernel_kind(env, step_kernel, len(pushes))
-
-    def start(p, row):
-        return sim.init_state(env, p, phys).replace(push=row)
-
-    if kind is not None:
-        advance = select.backend(kind).make_advance(env, n_steps)
-
-        def run(pv, rows):
-            s0 = jax.vmap(start)(pv, rows)
-            s = advance(pv, phys, s0)
-            return jax.vmap(lambda st: sim.summarize(env, st, n_steps * cfg.dt))(s)
-    else:
-        def run(pv, rows):
-            def one(p, row):
-                s, _ = sim.advance(env, p, phys, start(p, row), n_steps)
-                return sim.summarize(env, s, n_steps * cfg.dt)
-            chunk = population.default_chunk()  # as the optimizer's XLA evaluation
-            if chunk is None:
-                return jax.vmap(one)(pv, rows)
-            return jax.lax.map(lambda a: one(*a), (pv, rows), batch_size=chunk)
+    run = population.make_push_run(env, phys, n_steps, step_kernel, len(pushes))
     return jax.device_get(jax.jit(run)(pv, rows))
 
 

@@ -162,3 +162,45 @@ def test_push_wrench_agrees_across_pipelines():
     assert np.max(np.abs(dv["mjx"])) > 1e-3
     for pipe in ("lean", "fused"):
         np.testing.assert_allclose(dv[pipe], dv["mjx"], atol=1e-6)
+
+
+def test_push_set_cost_options_are_checked():
+    from reflex_mjx import optimize
+
+    ok = optimize.OptimizeConfig(duration=4.0, pushes=(("left", 80.0, 2.0, 0.1),))
+    ok.validate()
+    for kw, match in [({"pushes": (("up", 80.0, 2.0, 0.1),)}, "direction"),
+                      ({"pushes": (("left", 80.0, 5.0, 0.1),)}, "start inside"),
+                      ({"pushes": (("left", -1.0, 2.0, 0.1),)}, "magnitude"),
+                      ({"pushes": (("left", 80.0),)}, "direction, magnitude"),
+                      ({"pushes": (("left", 80.0, 2.0, 0.1),), "robust": 2}, "combine"),
+                      ({"push_score": "median"}, "push_score")]:
+        with pytest.raises(ValueError, match=match):
+            optimize.OptimizeConfig(duration=4.0, **kw).validate()
+
+
+@pytest.mark.slow  # the push-set evaluation next to the plain one: about a minute here
+def test_push_set_evaluation_scores_over_the_pushes():
+    """An optimizer's push set: zero-force pushes score exactly as the plain
+    evaluation; a hard shove makes the worst replica the pushed one, and the mean
+    score lies between the unpushed and the worst cost."""
+    import jax.numpy as jnp
+
+    from reflex_mjx import population
+
+    vec = params.load(params.ASSETS / "params" / "walk_1p3_tightrope.toml")
+    phys = sim.default_phys()
+    env = sim.make_env(sim.with_options(sim.SimConfig(), pushes=True))
+    n = sim.n_steps_for(0.6, env.cfg.dt)
+    pop = jnp.asarray(np.stack([vec, vec]), jnp.float32)
+    plain = jax.jit(population.make_population_eval(sim.make_env(sim.SimConfig()), phys, n))
+    zero = np.zeros((2, len(sim.PUSH_FIELDS)), np.float32)
+    same = jax.jit(population.make_push_population_eval(env, phys, n, zero))
+    np.testing.assert_array_equal(np.asarray(same(pop)["cost"]), np.asarray(plain(pop)["cost"]))
+    rows = np.stack([zero[0], scenario.push_row("forward", 2000.0, 0.1, 0.2)])
+    worst = jax.device_get(jax.jit(population.make_push_population_eval(env, phys, n, rows))(pop))
+    mean = jax.device_get(jax.jit(population.make_push_population_eval(env, phys, n, rows,
+                                                                       "mean"))(pop))
+    c0 = float(np.asarray(plain(pop)["cost"])[0])
+    assert bool(worst["fell"][0]) and float(worst["cost"][0]) > c0
+    assert float(mean["cost"][0]) == pytest.approx(0.5 * (c0 + float(worst["cost"][0])), rel=1e-5)

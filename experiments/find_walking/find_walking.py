@@ -61,6 +61,12 @@ def main(argv=None):
                     help="target forward speed of the cost [m/s]")
     ap.add_argument("--slope", type=float, default=0.0,
                     help="search on an incline of this rise over run (+ uphill)")
+    ap.add_argument("--push", action="append", default=[], metavar="DIR:N:START:DUR",
+                    help="also walk every individual through this push (direction "
+                         "forward|backward|left|right, force [N], start [s], duration "
+                         "[s]); repeatable; each individual is scored over all of them")
+    ap.add_argument("--push-score", default="worst", choices=("worst", "mean"),
+                    help="score over the unpushed walk and the pushes")
     ap.add_argument("--max-wall-s", type=float, default=None,
                     help="stop all stages (checkpointed) after this much wall time")
     ap.add_argument("--step-kernel", default="auto",
@@ -81,6 +87,13 @@ def main(argv=None):
     import time
 
     from reflex_mjx.cli import _parse_sets
+    pushes = []
+    for it in args.push:
+        parts = it.split(":")
+        try:
+            pushes.append((parts[0], *map(float, parts[1:])))
+        except ValueError:
+            ap.error(f"--push expects DIR:N:START:DUR, got {it!r}")
     extra_options = list(_parse_sets([*PRESETS[args.preset], *args.set]).items())
     t_start = time.time()
     table = params.default_table()
@@ -96,6 +109,7 @@ def main(argv=None):
                                       restart=args.restart, n_runs=args.runs,
                                       step_kernel=args.step_kernel,
                                       v_target=(args.v_target, 0.0), slope=args.slope,
+                                      pushes=tuple(pushes), push_score=args.push_score,
                                       sim_options=(("cost.fall_measure",
                                                     args.fall_measure),
                                                    *extra_options),
