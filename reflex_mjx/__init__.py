@@ -13,5 +13,5 @@ __all__ = [
     "human", "joints",
     "kernels", "model", "muscle", "optimize", "params", "plots", "population", "reflex",
     "report", "rigid", "scenario", "sensitivity", "sensitivity_cmd", "sim", "steady",
-    "types", "vec", "video", "views",
+    "transition", "types", "vec", "video", "views",
 ]

@@ -89,37 +89,44 @@ def main(argv=None):
     t_start = time.time()
     for it in range(args.steps + 1):
         t0 = time.time()
-        g = gradient_cmd.estimate(ev, z, args.samples, args.sigma, seed=it)
-        v, c = g["sample_mean"]
-        j = objective(v, c, args.v_target)
-        dj = g["grad"][1] + C1 * (v - args.v_target) / math.sqrt(
-            (v - args.v_target) ** 2 + 1e-4) * g["grad"][0]
         chk = check(z)
-        row = {"iter": it, "J": j, "speed_window": v, "cot_window": c, **{
-            f"check_{k}": val for k, val in chk.items()}, "grad_norm": float(
-                np.linalg.norm(dj)), "lr_scale": lr_scale, "wall_s": time.time() - t0}
         ok = chk["steady"] and abs(chk["speed"] - args.v_target) <= 0.05
+        g = None
         if it == 0 or ok:
-            if best is None or (ok and j < best["J"]):
+            try:
+                g = gradient_cmd.estimate(ev, z, args.samples, args.sigma, seed=it)
+            except ValueError as e:  # too many sample pairs fell: a cliff nearby
+                print(f"iter {it:3d}  estimate failed: {e}", flush=True)
+        accepted = g is not None
+        row = {"iter": it, **{f"check_{k}": val for k, val in chk.items()},
+               "lr_scale": lr_scale, "accepted": accepted}
+        if accepted:
+            v, c = g["sample_mean"]
+            j = objective(v, c, args.v_target)
+            dj = g["grad"][1] + C1 * (v - args.v_target) / math.sqrt(
+                (v - args.v_target) ** 2 + 1e-4) * g["grad"][0]
+            row.update({"J": j, "speed_window": v, "cot_window": c,
+                        "grad_norm": float(np.linalg.norm(dj)), "fallen": g["fallen"]})
+            if best is None or j < best["J"]:
                 best = {"J": j, "z": z.copy(), "iter": it, "check": chk, "window": (v, c)}
-            accepted = True
-        else:
-            accepted = False
-        row["accepted"] = accepted
+        row["wall_s"] = time.time() - t0
         log.append(row)
-        print(f"iter {it:3d}  J {j:.4f}  window v {v:.3f} CoT {c:.3f} | 20 s: "
-              f"{'steady' if chk['steady'] else 'not steady'} v {chk['speed']:.3f} "
-              f"CoT {chk['cot']:.3f} | |dJ| {row['grad_norm']:.2f} "
-              f"{'' if accepted else 'rejected '}({row['wall_s']:.1f} s)", flush=True)
+        print(f"iter {it:3d}  " + (f"J {row['J']:.4f}  window v {row['speed_window']:.3f} "
+                                   f"CoT {row['cot_window']:.3f} | " if accepted else "")
+              + f"{args.check_s:g} s: {'steady' if chk['steady'] else 'not steady'} v "
+              f"{chk['speed']:.3f} CoT {chk['cot']:.3f} | "
+              + (f"|dJ| {row['grad_norm']:.2f} " if accepted else "rejected ")
+              + f"({row['wall_s']:.1f} s)", flush=True)
+        (out / "refine.json").write_text(json.dumps({"log": log}, indent=1))
         if it == args.steps:
             break
         if not accepted:  # back to the best iterate, smaller steps
             z = best["z"].copy()
             lr_scale *= 0.5
             state = opt.init(jnp.asarray(z))
+            continue
         upd, state = opt.update(jnp.asarray(dj), state)
         z = np.asarray(z + lr_scale * np.asarray(upd), np.float64)
-        (out / "refine.json").write_text(json.dumps({"log": log}, indent=1))
     params.save(out / "refined.toml", params.from_unit(best["z"], table),
                 sim_options=params.load_sim_options(args.params))
     first = log[0]
