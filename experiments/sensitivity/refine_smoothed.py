@@ -47,7 +47,14 @@ def main(argv=None):
     ap.add_argument("--strides", type=float, default=4.0)
     ap.add_argument("--warmup", type=float, default=1.0)
     ap.add_argument("--v-target", type=float, default=1.3)
+    ap.add_argument("--aim-speed", type=float, default=None,
+                    help="speed v_t of the objective (default --v-target); the band "
+                         "check stays at --v-target +- 0.05 m/s")
     ap.add_argument("--check-s", type=float, default=20.0)
+    ap.add_argument("--check-starts", type=int, default=4,
+                    help="starts of the acceptance walk at dt (the first unperturbed)")
+    ap.add_argument("--check-dt", type=float, nargs="*", default=[0.00025],
+                    help="further time steps of the acceptance walk [s]")
     args = ap.parse_args(argv)
 
     import jax
@@ -65,20 +72,33 @@ def main(argv=None):
     win, stride = gradient_cmd.measure_window(cfg, vec, args.strides, args.warmup)
     ev = gradient_cmd.Evaluator(cfg, win)
     table = ev.table
-    env = ev.env
-    n_check = sim.n_steps_for(args.check_s, cfg.dt)
-    kind = select.step_kernel_kind(env, "auto", 1)
-    check_fn = jax.jit(select.make_population_eval(env, ev.phys, n_check, kind,
-                                                   keys=population.SUMMARY_KEYS + (
-                                                       "speed_mps",))
-                       if kind else jax.vmap(lambda v: sim.evaluate(env, v, ev.phys,
-                                                                     n_check)))
+    # the acceptance check: the iterate from its own start and from --check-starts - 1
+    # starts moved by 1 % of the initial-condition ranges at dt, and unperturbed at
+    # each --check-dt; every walk must be steady within v_t +- 0.05 m/s
+    offsets = population.replica_offsets(table, args.check_starts, 0.01, seed=7)
+    checks = []
+    for h, offs in [(cfg.dt, offsets)] + [(h, offsets[:1]) for h in args.check_dt]:
+        env_h = sim.make_env(sim.with_options(cfg, dt=h))
+        n_h = sim.n_steps_for(args.check_s, h)
+        kind = select.step_kernel_kind(env_h, "auto", len(offs))
+        fn = (select.make_population_eval(env_h, ev.phys, n_h, kind, keys=(
+            "steady", "fell", "speed_mps", "cot")) if kind else
+            jax.vmap(lambda v, e=env_h, n=n_h: sim.evaluate(e, v, ev.phys, n)))
+        checks.append((jax.jit(fn), jnp.asarray(offs, jnp.float32)))
 
     def check(z):
-        s = jax.device_get(check_fn(jnp.asarray(params.from_unit(z, table)[None],
-                                                jnp.float32)))
-        return {"steady": bool(s["steady"][0]), "fell": bool(s["fell"][0]),
-                "speed": float(s["speed_mps"][0][0]), "cot": float(s["cot"][0])}
+        """Steady, in the speed band, unperturbed at every time step; no fall from the
+        moved starts (their steadiness flips under tiny changes: not required)."""
+        x = jnp.asarray(params.from_unit(z, table), jnp.float32)
+        outs = [jax.device_get(fn(x[None] + off)) for fn, off in checks]
+        steady = np.concatenate([o["steady"] for o in outs])
+        own = np.array([o["steady"][0] for o in outs])
+        speed = np.array([o["speed_mps"][0, 0] for o in outs])  # the own walks
+        fell = bool(np.any(np.concatenate([o["fell"] for o in outs])))
+        return {"steady": bool(np.all(own)) and not fell, "n_steady": int(steady.sum()),
+                "n_walks": len(steady), "fell": fell, "speed": float(speed[0]),
+                "speed_min": float(speed.min()), "speed_max": float(speed.max()),
+                "cot": float(outs[0]["cot"][0])}
 
     z = params.to_unit(np.asarray(vec, np.float64), table)
     opt = optax.adam(args.lr)
@@ -90,7 +110,8 @@ def main(argv=None):
     for it in range(args.steps + 1):
         t0 = time.time()
         chk = check(z)
-        ok = chk["steady"] and abs(chk["speed"] - args.v_target) <= 0.05
+        ok = (chk["steady"] and chk["speed_min"] >= args.v_target - 0.05
+              and chk["speed_max"] <= args.v_target + 0.05)
         g = None
         if it == 0 or ok:
             try:
@@ -102,19 +123,21 @@ def main(argv=None):
                "lr_scale": lr_scale, "accepted": accepted}
         if accepted:
             v, c = g["sample_mean"]
-            j = objective(v, c, args.v_target)
-            dj = g["grad"][1] + C1 * (v - args.v_target) / math.sqrt(
-                (v - args.v_target) ** 2 + 1e-4) * g["grad"][0]
+            aim = args.v_target if args.aim_speed is None else args.aim_speed
+            j = objective(v, c, aim)
+            dj = g["grad"][1] + C1 * (v - aim) / math.sqrt((v - aim) ** 2 + 1e-4) * g["grad"][0]
             row.update({"J": j, "speed_window": v, "cot_window": c,
                         "grad_norm": float(np.linalg.norm(dj)), "fallen": g["fallen"]})
+            params.save(out / f"iterate_{it:03d}.toml", params.from_unit(z, table),
+                        sim_options=params.load_sim_options(args.params))
             if best is None or j < best["J"]:
                 best = {"J": j, "z": z.copy(), "iter": it, "check": chk, "window": (v, c)}
         row["wall_s"] = time.time() - t0
         log.append(row)
         print(f"iter {it:3d}  " + (f"J {row['J']:.4f}  window v {row['speed_window']:.3f} "
                                    f"CoT {row['cot_window']:.3f} | " if accepted else "")
-              + f"{args.check_s:g} s: {'steady' if chk['steady'] else 'not steady'} v "
-              f"{chk['speed']:.3f} CoT {chk['cot']:.3f} | "
+              + f"{args.check_s:g} s: steady {chk['n_steady']}/{chk['n_walks']} v "
+              f"{chk['speed_min']:.3f}-{chk['speed_max']:.3f} CoT {chk['cot']:.3f} | "
               + (f"|dJ| {row['grad_norm']:.2f} " if accepted else "rejected ")
               + f"({row['wall_s']:.1f} s)", flush=True)
         (out / "refine.json").write_text(json.dumps({"log": log}, indent=1))
