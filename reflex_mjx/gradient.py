@@ -97,42 +97,34 @@ def window_outcomes(env: sim.Env, s_w: sim.SimState, s_t: sim.SimState, n_h: int
             "alive": s_t.alive, "n_strikes": s_t.steady.n_strikes - s_w.steady.n_strikes}
 
 
-def _xla_advance(env, phys, n_steps: int, first: int, chunk: int | None):
-    def one(pv, s):
-        return sim.advance(env, pv, phys, s, n_steps, first=first)[0]
-
-    def run(pvecs, s0):
-        if chunk is not None and pvecs.shape[0] > chunk:
-            return jax.lax.map(lambda a: one(*a), (pvecs, s0), batch_size=chunk)
-        return jax.vmap(one)(pvecs, s0)
-
-    return run
-
-
 def make_window_eval(env: sim.Env, phys: sim.PhysParams, window: Window,
                      step_kernel: str = "auto", batch: int | None = None):
     """Function (B, 48) parameter values -> dict of (B,) window outcomes
     (:func:`window_outcomes`), each walker from ``sim.init_state``: through the step
     kernel that :func:`reflex_mjx.kernels.select.step_kernel_kind` picks, else the
-    vmapped XLA step. Not jitted."""
+    vmapped XLA step (in chunks on CPU). Not jitted."""
     from reflex_mjx import population
     from reflex_mjx.kernels import select
 
     kind = select.step_kernel_kind(env, step_kernel, batch)
-    chunk = population.default_chunk()
     if kind is None:
-        warm = _xla_advance(env, phys, window.n_warm, 0, chunk) if window.n_warm else None
-        hor = _xla_advance(env, phys, window.n_h, window.n_warm, chunk)
+        def one(pv):
+            s_w = sim.init_state(env, pv, phys)
+            if window.n_warm:
+                s_w = sim.advance(env, pv, phys, s_w, window.n_warm)[0]
+            s_t = sim.advance(env, pv, phys, s_w, window.n_h, first=window.n_warm)[0]
+            return window_outcomes(env, s_w, s_t, window.n_h)
 
-        def adv_w(pv, ph, s):
-            return warm(pv, s)
+        def evaluate_xla(pvecs):
+            chunk = population.default_chunk()
+            if chunk is None or pvecs.shape[0] <= chunk:
+                return jax.vmap(one)(pvecs)
+            return jax.lax.map(one, pvecs, batch_size=chunk)
 
-        def adv_h(pv, ph, s):
-            return hor(pv, s)
-    else:
-        mod = select.backend(kind)
-        adv_w = mod.make_advance(env, window.n_warm) if window.n_warm else None
-        adv_h = mod.make_advance(env, window.n_h)
+        return evaluate_xla
+    mod = select.backend(kind)
+    adv_w = mod.make_advance(env, window.n_warm) if window.n_warm else None
+    adv_h = mod.make_advance(env, window.n_h)
 
     def evaluate(pvecs):
         s = jax.vmap(sim.init_state, (None, 0, None))(env, pvecs, phys)

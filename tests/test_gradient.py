@@ -107,8 +107,11 @@ def test_fallen_pairs_are_dropped_and_bad_input_refused():
 @pytest.mark.x64
 def test_smoothed_gradient_matches_float64_fd_on_a_short_horizon():
     """On 20 ms from the initial state of the shipped gait (XLA step, float64), where
-    speed and CoT are smooth, the regression estimate with a small sigma equals the
-    central finite differences of every parameter."""
+    speed and CoT are smooth in the 39 control parameters, the regression estimate
+    with a small sigma equals their central finite differences (to 1e-9 m/s here).
+    The 9 initial conditions are left out: moved together by 1e-6 they change the
+    outcomes by about 1e-5 at this start (not smooth at that scale), though each alone
+    gives consistent central differences."""
     if not jax.config.jax_enable_x64:
         pytest.skip("needs JAX_ENABLE_X64=1")
     path = params.ASSETS / "params" / "walk_1p3.toml"
@@ -117,12 +120,15 @@ def test_smoothed_gradient_matches_float64_fd_on_a_short_horizon():
     ev = gradient_cmd.Evaluator(cfg, win, step_kernel="off")
     z0 = params.to_unit(params.load(path), ev.table)
     k, sigma, h = 64, 1e-6, 1e-6
-    eps = G.directions(0, k, len(z0))
-    pts = np.concatenate([G.sample_points(z0, eps, sigma), G.fd_points(z0, (h,))])
+    ctrl = ~ev.table.mask(("initial",))
+    eps = G.directions(0, k, int(ctrl.sum()))
+    full = np.zeros((k, len(z0)))
+    full[:, ctrl] = eps
+    pts = np.concatenate([G.sample_points(z0, full, sigma), G.fd_points(z0, (h,))])
     y = gradient_cmd.outcome_matrix(ev(pts))
     assert np.all(np.isfinite(y))
     g = G.smoothed_gradient(y[:2 * k], eps, sigma)["grad"]
-    fd = G.fd_changes(y[2 * k:], len(z0), (h,))["steps"][h]["central"] / h
+    fd = (G.fd_changes(y[2 * k:], len(z0), (h,))["steps"][h]["central"] / h)[:, ctrl]
     for j, o in enumerate(G.OUTCOMES):
         scale = np.max(np.abs(fd[j]))
         assert scale > 0, o
