@@ -106,3 +106,15 @@ def test_shipped_gait_meets_the_human_like_targets(dt):
     failed = {n: c["value"] for n, c in checks.items()
               if not c["ok"] and n not in KNOWN_MISSES[dt]}
     assert not failed, failed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.0005, 0.00025])
+def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
+    """assets/params/walk_1p0.toml (issue 23's speed gaits): 20 s alone, steady by the
+    paper's test, forward speed 1.0 +- 0.05 m/s (measured 1.047 and 1.013 m/s)."""
+    path = params.ASSETS / "params" / "walk_1p0.toml"
+    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
+    s = api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg).summary
+    assert not s["fell"] and s["steady"]
+    assert 0.95 <= s["speed_mps"][0] <= 1.05
