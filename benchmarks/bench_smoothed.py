@@ -3,7 +3,7 @@
 For each K: the first gradient (the window probe, the step kernel's XLA wrapper and its
 C library compiled: what a new user waits for, in a fresh process unless the
 compilation cache holds it), then ``--repeats`` rounds that each time one compiled
-gradient (2K walkers) and one forward pass of a single walker over the same window;
+gradient (2K + 1 walkers) and one forward pass of a single walker over the same window;
 prints one JSON line per K with the medians and their ratio.
 
     python benchmarks/bench_smoothed.py --samples 64 256 1024
@@ -61,11 +61,11 @@ def main(argv=None):
             fwds.append(time.time() - t0)
         g, f = statistics.median(grads), statistics.median(fwds)
         print(json.dumps({
-            "samples": k, "walkers": 2 * k, "window_s": win.horizon_s,
+            "samples": k, "walkers": 2 * k + 1, "window_s": win.horizon_s,
             "warmup_s": win.warmup_s, **stride, "probe_s_first": t_probe,
             "gradient_first_s": first, "gradient_s": g, "forward_one_walker_s": f,
             "gradient_over_forward": g / f, "walker_s_per_wall_s":
-                2 * k * (win.warmup_s + win.horizon_s) / g,
+                (2 * k + 1) * (win.warmup_s + win.horizon_s) / g,
             "backend": jax.default_backend(), "cpus": os.cpu_count(),
             "machine": platform.processor() or platform.machine()}), flush=True)
     return 0

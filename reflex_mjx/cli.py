@@ -544,7 +544,7 @@ def _sensitivity_smoothed(args) -> int:
     y = s["outcomes"]
     print(f"smoothed gradient over {s['horizon_s']:.2f} s after {s['warmup_s']:g} s: speed "
           f"{y['speed']:.3f} m/s, CoT {y['cot']:.3f} J/(kg m); {s['wall_gradient_s']:.1f} s "
-          f"a gradient ({s['wall_gradient_first_s']:.1f} s with compile) -> "
+          f"for the gradient, compile included -> "
           f"{Path(args.out) / 'sensitivity.csv'}")
     if "fd_check" in s:
         for kind in ("plain", "smoothed"):

@@ -47,8 +47,8 @@ import jax.numpy as jnp
 import mujoco.mjx as mjx
 import numpy as np
 
+from reflex_mjx import gaitlab, sensitivity, sim
 from reflex_mjx import params as params_lib
-from reflex_mjx import sim
 
 OUTCOMES = ("speed", "cot")
 OUTCOME_UNITS = {"speed": "m/s", "cot": "J/(kg m)"}
@@ -208,13 +208,10 @@ def smoothed_gradient(y: np.ndarray, eps: np.ndarray, sigma: float,
 # finite changes and their agreement with a gradient
 # ---------------------------------------------------------------------------
 def fd_points(z0: np.ndarray, steps) -> np.ndarray:
-    """(1 + 2 d len(steps), d) points: z0, then z0 + h e_i and z0 - h e_i per step."""
-    d = len(z0)
-    pts = [z0[None]]
-    for h in steps:
-        eye = h * np.eye(d)
-        pts += [z0 + eye, z0 - eye]
-    return np.concatenate(pts)
+    """(1 + 2 d len(steps), d) points: z0, then z0 + h e_i and z0 - h e_i per step
+    (:func:`reflex_mjx.sensitivity.fd_points` of each step)."""
+    return np.concatenate([z0[None]] + [sensitivity.fd_points(z0, np.full(len(z0), h))
+                                        for h in steps])
 
 
 def fd_changes(y: np.ndarray, d: int, steps) -> dict:
@@ -232,14 +229,6 @@ def fd_changes(y: np.ndarray, d: int, steps) -> dict:
     return {"base": y[0], "steps": out}
 
 
-def pearson(a: np.ndarray, b: np.ndarray) -> float | None:
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    m = np.isfinite(a) & np.isfinite(b)
-    if m.sum() < 3 or np.std(a[m]) == 0 or np.std(b[m]) == 0:
-        return None
-    return float(np.corrcoef(a[m], b[m])[0, 1])
-
-
 def agreement(pred: np.ndarray, fd: np.ndarray, names, top: int = 10) -> dict:
     """How well predicted changes ``pred`` (d,) match finite changes ``fd`` (d,):
     Pearson correlation across parameters, sign agreement on the ``top`` largest
@@ -249,7 +238,7 @@ def agreement(pred: np.ndarray, fd: np.ndarray, names, top: int = 10) -> dict:
     signs = [bool(np.sign(pred[i]) == np.sign(fd[i])) for i in order]
     floor = 1e-3 * np.nanmax(np.abs(fd)) if np.any(np.isfinite(fd)) else 0.0
     rel = np.abs(pred - fd) / np.maximum(np.abs(fd), floor + 1e-300)
-    return {"pearson": pearson(pred, fd), "top": [names[i] for i in order],
+    return {"pearson": gaitlab.curve_agreement(pred, fd)[0], "top": [names[i] for i in order],
             "top_sign_agree": int(sum(signs)), "top_n": len(order),
             "all_top_signs_right": bool(all(signs)),
             "median_rel_error": float(np.nanmedian(rel)),
@@ -259,5 +248,5 @@ def agreement(pred: np.ndarray, fd: np.ndarray, names, top: int = 10) -> dict:
 
 __all__ = ["DEFAULT_STRIDE_S", "METHODS", "OUTCOMES", "OUTCOME_UNITS", "Window",
            "agreement", "directions", "fd_changes", "fd_points", "make_window_eval",
-           "pearson", "sample_points", "smoothed_gradient", "stride_time", "to_values",
+           "sample_points", "smoothed_gradient", "stride_time", "to_values",
            "window_outcomes"]

@@ -19,6 +19,7 @@ import numpy as np
 from reflex_mjx import gradient as G
 from reflex_mjx import params as params_lib
 from reflex_mjx import sim
+from reflex_mjx.gaitlab import curve_agreement
 
 FD_STEPS = (1e-3, 1e-2)  # finite steps checked, as parts of each parameter's range
 PROBE_S = 6.0  # walk after the warm-up that measures the stride time [s]
@@ -80,15 +81,18 @@ def measure_window(cfg: sim.SimConfig, vec: np.ndarray, strides: float, warmup: 
 
 def estimate(ev: Evaluator, z0: np.ndarray, samples: int, sigma: float,
              method: str = "regression", seed: int = 0) -> dict:
-    """The smoothed gradient at z0 from ``samples`` antithetic pairs (one batch)."""
+    """The smoothed gradient at z0 from ``samples`` antithetic pairs, and the outcomes
+    at z0 itself (``base``; the last walker of the same batch)."""
     eps = G.directions(seed, samples, len(z0))
-    out = ev(G.sample_points(z0, eps, sigma))
-    y = outcome_matrix(out)
+    out = ev(np.concatenate([G.sample_points(z0, eps, sigma), z0[None]]))
+    y_all = outcome_matrix(out)
+    y = y_all[:-1]
     g = G.smoothed_gradient(y, eps, sigma, method)
     r = (y[:samples] - y[samples:]) / 2.0  # half differences of the usable pairs
     ok = np.all(np.isfinite(r), 1)
     resid = r[ok] - sigma * eps[ok] @ g["grad"].T
-    g.update({"fallen": int(np.sum(out["alive"] < 0.5)), "walkers": 2 * samples,
+    g.update({"fallen": int(np.sum(out["alive"][:-1] < 0.5)), "walkers": 2 * samples,
+              "base": y_all[-1].tolist(),
               "noise_rms": np.sqrt(np.mean(resid**2, 0)).tolist(),
               "sample_mean": np.nanmean(y, 0).tolist()})
     return g
@@ -136,7 +140,8 @@ def fd_check(ev: Evaluator, z0: np.ndarray, grad: np.ndarray, steps=FD_STEPS,
             res[kind][f"{h:g}"] = {o: {**G.agreement(grad[j] * h, central[j], names),
                                        "fd_rms": float(np.sqrt(np.nanmean(central[j]**2))),
                                        "pred_rms": float(np.sqrt(np.mean((grad[j] * h)**2))),
-                                       "plus_minus_pearson": G.pearson(plus[j], minus[j])}
+                                       "plus_minus_pearson": curve_agreement(
+                                           plus[j], minus[j])[0]}
                                    for j, o in enumerate(G.OUTCOMES)}
     return res
 
@@ -213,13 +218,7 @@ def run(vec: np.ndarray, out_dir, strides: float = 4.0, warmup: float = 1.0,
         f"sigma {sigma:g}, {method}")
     t0 = time.time()
     g = estimate(ev, z0, samples, sigma, method, seed)
-    wall_first = time.time() - t0
-    t0 = time.time()
-    estimate(ev, z0, samples, sigma, method, seed)  # again, compiled: the run time alone
-    wall_run = time.time() - t0
-    t_forward = time.time()
-    base = outcome_matrix(ev(np.repeat(z0[None], 2 * samples, 0)))[0]
-    wall_forward = time.time() - t_forward
+    wall = time.time() - t0
     rng = ev.table.hi - ev.table.lo
     g["grad_value"] = g["grad"] / rng[None]
     names, groups = ev.table.names, [s.group for s in ev.table.specs]
@@ -229,22 +228,20 @@ def run(vec: np.ndarray, out_dir, strides: float = 4.0, warmup: float = 1.0,
                f"K = {samples} pairs, sigma = {sigma:g} of the ranges")
     summary = {
         "estimator": "smoothed", "method": method, "samples": samples, "sigma": sigma,
-        "outcomes": dict(zip(G.OUTCOMES, map(float, base), strict=True)),
+        "outcomes": dict(zip(G.OUTCOMES, map(float, g["base"]), strict=True)),
         "units": G.OUTCOME_UNITS, **stride, "warmup_s": win.warmup_s,
         "horizon_s": win.horizon_s, "dt": cfg.dt, "pairs_used": g["n_pairs"],
         "fallen": g["fallen"], "noise_rms": dict(zip(G.OUTCOMES, g["noise_rms"],
                                                      strict=True)),
-        "wall_gradient_first_s": wall_first, "wall_gradient_s": wall_run,
-        "wall_forward_same_batch_s": wall_forward,
-        "gradient_over_forward": wall_run / max(wall_forward, 1e-9),
+        "wall_gradient_s": wall,
         "top": {o: [(names[i], float(g["grad"][j, i]), float(g["stderr"][j, i]))
                     for i in np.argsort(-np.abs(g["grad"][j]))[:5]]
                 for j, o in enumerate(G.OUTCOMES)},
         "definition": "gradients per whole parameter range (unit cube of the search "
                       "bounds); sensitivity.csv also per unit of the parameter",
     }
-    log(f"gradient in {wall_first:.1f} s (compile included), {wall_run:.1f} s compiled; "
-        f"forward pass of the same batch {wall_forward:.1f} s")
+    log(f"gradient in {wall:.1f} s (compile included; benchmarks/bench_smoothed.py "
+        f"times it compiled)")
     if fd:
         log(f"finite-change check: steps {FD_STEPS}, plain and smoothed over {fd_samples}")
         summary["fd_check"] = fd_check(ev, z0, g["grad"], FD_STEPS, fd_samples, sigma,
