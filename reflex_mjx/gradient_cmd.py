@@ -16,9 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reflex_mjx import cost, sim
 from reflex_mjx import gradient as G
 from reflex_mjx import params as params_lib
-from reflex_mjx import sim
 from reflex_mjx.gaitlab import curve_agreement
 
 FD_STEPS = (1e-3, 1e-2)  # finite steps checked, as parts of each parameter's range
@@ -96,6 +96,65 @@ def estimate(ev: Evaluator, z0: np.ndarray, samples: int, sigma: float,
               "noise_rms": np.sqrt(np.mean(resid**2, 0)).tolist(),
               "sample_mean": np.nanmean(y, 0).tolist()})
     return g
+
+
+def objective(g: dict, v_target: float, c1: float | None = None) -> tuple[float, np.ndarray]:
+    """The refinement objective J = CoT + c_1 sqrt((v - v_t)^2 + 0.01^2) at the
+    estimate's sample means (c_1 of SG2013 eq. (6), ``cost.CostConfig.c1``), and its
+    gradient dJ/dz chained from the estimate's speed and CoT gradients."""
+    c1 = cost.CostConfig().c1 if c1 is None else c1
+    v, c = g["sample_mean"]
+    soft = math.sqrt((v - v_target) ** 2 + 1e-4)
+    return c + c1 * soft, g["grad"][1] + c1 * (v - v_target) / soft * g["grad"][0]
+
+
+class WalkCheck:
+    """Acceptance walks of parameter points: each walks ``duration`` [s] from its own
+    start and from ``starts`` - 1 starts moved by 1 % of the initial-condition ranges
+    at ``cfg.dt``, and from its own start at each of ``dts`` (C step kernel where it
+    builds, else the XLA step; one compiled evaluation per time step).
+
+    Calling it on (B, 48) values gives (B,) arrays: ``steady`` (the own walks steady at
+    every time step and no walk fell; the moved starts' steadiness flips under tiny
+    changes, so it is not required), ``ok`` (steady, and every own walk's speed within
+    ``v_target`` +- ``tol``), ``n_steady`` of ``n_walks``, ``fell``, ``speed`` (B, time
+    steps) of the own walks and ``cot`` of the own walk at ``cfg.dt``.
+    """
+
+    def __init__(self, cfg: sim.SimConfig, phys, table, duration: float = 20.0,
+                 starts: int = 4, dts=(0.00025,), v_target: float = 1.3, tol: float = 0.05):
+        from reflex_mjx import population
+        from reflex_mjx.kernels import select
+
+        offsets = population.replica_offsets(table, starts, 0.01, seed=7)  # row 0: zero
+        self.v_target, self.tol = v_target, tol
+        self._evals = []
+        for h, offs in [(cfg.dt, offsets)] + [(float(h), offsets[:1]) for h in dts]:
+            env = sim.make_env(sim.with_options(cfg, dt=h))
+            n = sim.n_steps_for(duration, h)
+            kind = select.step_kernel_kind(env, "auto", len(offs))
+            fn = (select.make_population_eval(env, phys, n, kind, keys=(
+                "steady", "fell", "speed_mps", "cot")) if kind else
+                jax.vmap(lambda v, e=env, n=n: sim.evaluate(e, v, phys, n)))
+            self._evals.append((jax.jit(fn), np.asarray(offs, np.float32)))
+
+    def __call__(self, x: np.ndarray) -> dict:
+        x = np.asarray(x, np.float32)
+        b = x.shape[0]
+        outs = []
+        for fn, off in self._evals:
+            pop = (x[:, None, :] + off[None]).reshape(-1, x.shape[1])
+            r = jax.device_get(fn(jnp.asarray(pop)))
+            outs.append({k: np.asarray(v).reshape(b, len(off), *np.shape(v)[1:])
+                         for k, v in r.items()})
+        fell = np.any(np.concatenate([o["fell"] for o in outs], 1), 1)
+        steady = np.all(np.stack([o["steady"][:, 0] for o in outs], 1), 1) & ~fell
+        speed = np.stack([o["speed_mps"][:, 0, 0] for o in outs], 1)
+        in_band = np.all(np.abs(speed - self.v_target) <= self.tol, 1)
+        return {"steady": steady, "ok": steady & in_band, "fell": fell,
+                "n_steady": np.sum(np.concatenate([o["steady"] for o in outs], 1), 1),
+                "n_walks": sum(o["steady"].shape[1] for o in outs), "speed": speed,
+                "cot": outs[0]["cot"][:, 0]}
 
 
 def _nanmean(arrays) -> np.ndarray:
@@ -253,5 +312,5 @@ def run(vec: np.ndarray, out_dir, strides: float = 4.0, warmup: float = 1.0,
     return summary
 
 
-__all__ = ["Evaluator", "FD_STEPS", "estimate", "fd_check", "measure_window",
-           "outcome_matrix", "plot", "run", "write_csv"]
+__all__ = ["Evaluator", "FD_STEPS", "WalkCheck", "estimate", "fd_check", "measure_window",
+           "objective", "outcome_matrix", "plot", "run", "write_csv"]

@@ -16,14 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets" / "params"
-C1 = 10.0
 
 
 def main(argv=None):
@@ -36,11 +34,7 @@ def main(argv=None):
     ap.add_argument("--random", type=int, default=16)
     ap.add_argument("--v-target", type=float, default=1.3)
     args = ap.parse_args(argv)
-    import jax
-    import jax.numpy as jnp
-
-    from reflex_mjx import api, cache, gradient_cmd, params, population, sim
-    from reflex_mjx.kernels import select
+    from reflex_mjx import api, cache, gradient_cmd, params, sim
 
     cache.enable_compilation_cache()
     out = Path(args.out)
@@ -53,34 +47,19 @@ def main(argv=None):
     z0 = params.to_unit(np.asarray(vec, np.float64), table)
     g = gradient_cmd.estimate(ev, z0, args.samples, 1e-3)
     v, c = g["sample_mean"]
-    dj = g["grad"][1] + C1 * (v - args.v_target) / math.sqrt(
-        (v - args.v_target) ** 2 + 1e-4) * g["grad"][0]
+    _, dj = gradient_cmd.objective(g, args.v_target)
     d = -dj / np.linalg.norm(dj)
     rng = np.random.default_rng(3)
     rand = rng.standard_normal((args.random, len(z0)))
     rand /= np.linalg.norm(rand, axis=1, keepdims=True)
     dirs = np.concatenate([d[None], rand])  # row 0: the descent direction
     pts = np.array([z0 + a * u for a in args.alphas for u in dirs])  # (A * D, 48)
-    x = params.from_unit(pts, table).astype(np.float32)
-    offs = population.replica_offsets(table, 5, 0.01, seed=7)  # row 0: unperturbed
-    runs = {}
-    for name, h, o in (("dt", cfg.dt, offs), ("fine", 0.00025, offs[:1])):
-        env = sim.make_env(sim.with_options(cfg, dt=h))
-        n = sim.n_steps_for(20.0, h)
-        pop = (x[:, None, :] + o[None]).reshape(-1, x.shape[1])
-        kind = select.step_kernel_kind(env, "auto", len(pop))
-        fn = jax.jit(select.make_population_eval(env, ev.phys, n, kind, keys=(
-            "steady", "fell", "speed_mps", "cot")))
-        r = jax.device_get(fn(jnp.asarray(pop)))
-        runs[name] = {k: np.asarray(val).reshape(len(x), len(o), *np.shape(val)[1:])
-                      for k, val in r.items()}
-    own_steady = runs["dt"]["steady"][:, 0] & runs["fine"]["steady"][:, 0]
-    no_fall = ~runs["dt"]["fell"].any(1) & ~runs["fine"]["fell"].any(1)
-    speed = np.stack([runs["dt"]["speed_mps"][:, 0, 0], runs["fine"]["speed_mps"][:, 0, 0]], 1)
-    in_band = np.all(np.abs(speed - args.v_target) <= 0.05, 1)
-    ok = (own_steady & no_fall & in_band).reshape(len(args.alphas), len(dirs))
-    cot = runs["dt"]["cot"][:, 0].reshape(len(args.alphas), len(dirs))
-    sp = speed.reshape(len(args.alphas), len(dirs), 2)
+    # the refinement's acceptance walks (4 moved starts here: 5 walks at 0.5 ms)
+    r = gradient_cmd.WalkCheck(cfg, ev.phys, table, 20.0, 5, (0.00025,), args.v_target)(
+        params.from_unit(pts, table))
+    ok = r["ok"].reshape(len(args.alphas), len(dirs))
+    cot = r["cot"].reshape(len(args.alphas), len(dirs))
+    sp = r["speed"].reshape(len(args.alphas), len(dirs), 2)
     rows = []
     print(f"start: window v {v:.3f} CoT {c:.3f}; |dJ/dz| {np.linalg.norm(dj):.1f}")
     for i, a in enumerate(args.alphas):

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -29,11 +28,6 @@ from pathlib import Path
 import numpy as np
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets" / "params"
-C1 = 10.0  # s/m, SG2013 eq. (6)
-
-
-def objective(speed, cot, v_t):
-    return cot + C1 * math.sqrt((speed - v_t) ** 2 + 1e-4)
 
 
 def main(argv=None):
@@ -57,12 +51,10 @@ def main(argv=None):
                     help="further time steps of the acceptance walk [s]")
     args = ap.parse_args(argv)
 
-    import jax
     import jax.numpy as jnp
     import optax
 
-    from reflex_mjx import api, cache, gradient_cmd, params, population, sim
-    from reflex_mjx.kernels import select
+    from reflex_mjx import api, cache, gradient_cmd, params, sim
 
     cache.enable_compilation_cache()
     out = Path(args.out)
@@ -72,33 +64,16 @@ def main(argv=None):
     win, stride = gradient_cmd.measure_window(cfg, vec, args.strides, args.warmup)
     ev = gradient_cmd.Evaluator(cfg, win)
     table = ev.table
-    # the acceptance check: the iterate from its own start and from --check-starts - 1
-    # starts moved by 1 % of the initial-condition ranges at dt, and unperturbed at
-    # each --check-dt; every walk must be steady within v_t +- 0.05 m/s
-    offsets = population.replica_offsets(table, args.check_starts, 0.01, seed=7)
-    checks = []
-    for h, offs in [(cfg.dt, offsets)] + [(h, offsets[:1]) for h in args.check_dt]:
-        env_h = sim.make_env(sim.with_options(cfg, dt=h))
-        n_h = sim.n_steps_for(args.check_s, h)
-        kind = select.step_kernel_kind(env_h, "auto", len(offs))
-        fn = (select.make_population_eval(env_h, ev.phys, n_h, kind, keys=(
-            "steady", "fell", "speed_mps", "cot")) if kind else
-            jax.vmap(lambda v, e=env_h, n=n_h: sim.evaluate(e, v, ev.phys, n)))
-        checks.append((jax.jit(fn), jnp.asarray(offs, jnp.float32)))
+    walks = gradient_cmd.WalkCheck(cfg, ev.phys, table, args.check_s, args.check_starts,
+                                   args.check_dt, args.v_target)
 
     def check(z):
-        """Steady, in the speed band, unperturbed at every time step; no fall from the
-        moved starts (their steadiness flips under tiny changes: not required)."""
-        x = jnp.asarray(params.from_unit(z, table), jnp.float32)
-        outs = [jax.device_get(fn(x[None] + off)) for fn, off in checks]
-        steady = np.concatenate([o["steady"] for o in outs])
-        own = np.array([o["steady"][0] for o in outs])
-        speed = np.array([o["speed_mps"][0, 0] for o in outs])  # the own walks
-        fell = bool(np.any(np.concatenate([o["fell"] for o in outs])))
-        return {"steady": bool(np.all(own)) and not fell, "n_steady": int(steady.sum()),
-                "n_walks": len(steady), "fell": fell, "speed": float(speed[0]),
-                "speed_min": float(speed.min()), "speed_max": float(speed.max()),
-                "cot": float(outs[0]["cot"][0])}
+        r = walks(params.from_unit(z, table)[None])
+        return {"steady": bool(r["steady"][0]), "ok": bool(r["ok"][0]),
+                "n_steady": int(r["n_steady"][0]), "n_walks": r["n_walks"],
+                "fell": bool(r["fell"][0]), "speed": float(r["speed"][0, 0]),
+                "speed_min": float(r["speed"][0].min()),
+                "speed_max": float(r["speed"][0].max()), "cot": float(r["cot"][0])}
 
     z = params.to_unit(np.asarray(vec, np.float64), table)
     opt = optax.adam(args.lr)
@@ -110,8 +85,7 @@ def main(argv=None):
     for it in range(args.steps + 1):
         t0 = time.time()
         chk = check(z)
-        ok = (chk["steady"] and chk["speed_min"] >= args.v_target - 0.05
-              and chk["speed_max"] <= args.v_target + 0.05)
+        ok = chk.pop("ok")
         g = None
         if it == 0 or ok:
             try:
@@ -123,9 +97,8 @@ def main(argv=None):
                "lr_scale": lr_scale, "accepted": accepted}
         if accepted:
             v, c = g["sample_mean"]
-            aim = args.v_target if args.aim_speed is None else args.aim_speed
-            j = objective(v, c, aim)
-            dj = g["grad"][1] + C1 * (v - aim) / math.sqrt((v - aim) ** 2 + 1e-4) * g["grad"][0]
+            j, dj = gradient_cmd.objective(
+                g, args.v_target if args.aim_speed is None else args.aim_speed)
             row.update({"J": j, "speed_window": v, "cot_window": c,
                         "grad_norm": float(np.linalg.norm(dj)), "fallen": g["fallen"]})
             params.save(out / f"iterate_{it:03d}.toml", params.from_unit(z, table),
