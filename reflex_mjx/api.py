@@ -84,7 +84,7 @@ def summary_to_json(out: dict, duration: float, n_steps: int, dt: float,
 
 def simulate(params=None, duration: float = 2.0, cfg: sim.SimConfig | None = None,
              record_every: int = 10, phys: sim.PhysParams | None = None,
-             progress=None, push=None) -> SimulationResult:
+             progress=None, push=None, terrain=None) -> SimulationResult:
     """Simulate one walker.
 
     Args:
@@ -96,6 +96,8 @@ def simulate(params=None, duration: float = 2.0, cfg: sim.SimConfig | None = Non
       progress: optional callable(fraction_done) for long runs.
       push: optional (9,) force pulse (:data:`reflex_mjx.sim.PUSH_FIELDS`,
         :func:`reflex_mjx.scenario.push_row`); switches ``cfg.pushes`` on.
+      terrain: optional (7,) terrain row (:data:`reflex_mjx.contact.TERRAIN_FIELDS`,
+        :func:`reflex_mjx.contact.terrain_row`); switches ``cfg.terrain`` on.
 
     Returns:
       SimulationResult.
@@ -103,6 +105,8 @@ def simulate(params=None, duration: float = 2.0, cfg: sim.SimConfig | None = Non
     cfg = cfg or sim.SimConfig()
     if push is not None:
         cfg = sim.with_options(cfg, pushes=True)
+    if terrain is not None:
+        cfg = sim.with_options(cfg, terrain=True)
     vec = params if isinstance(params, np.ndarray) else load_params(params)
     vec = params_lib.validate(vec)
     n_steps = sim.n_steps_for(duration, cfg.dt)
@@ -117,7 +121,8 @@ def simulate(params=None, duration: float = 2.0, cfg: sim.SimConfig | None = Non
     if progress is not None and n_steps > 4000:
         chunk_steps = 4000 if record_every == 0 else max(record_every,
                                                          4000 // record_every * record_every)
-    init = jax.jit(lambda v: sim.init_state(env, v, phys))
+    trow = None if terrain is None else jnp.asarray(terrain, pv.dtype)
+    init = jax.jit(lambda v: sim.init_state(env, v, phys, trow))
     s = init(pv)
     if push is not None:
         s = s.replace(push=jnp.asarray(push, s.push.dtype))

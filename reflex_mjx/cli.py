@@ -103,16 +103,17 @@ def _progress_printer(label):
 
 def _simulate_and_write(args, report: bool):
     """Shared by simulate and report: run, then write summary, GRF files, report."""
-    from reflex_mjx import api, gait, plots
+    from reflex_mjx import api, contact, gait, plots
 
     cfg = _sim_cfg(args)
     vec = api.load_params(args.params)
     record_every = max(1, int(round(args.record_dt / cfg.dt)))
-    phys, push, scen = None, None, getattr(args, "scenario", None)
+    phys, push, terrain, scen = None, None, None, getattr(args, "scenario", None)
     if scen:
-        phys, push = _scenario_inputs(scen, vec, cfg, args.duration)
+        phys, push, terrain = _scenario_inputs(scen, vec, cfg, args.duration)
     res = api.simulate(vec, duration=args.duration, cfg=cfg, record_every=record_every,
-                       progress=_progress_printer("simulate"), phys=phys, push=push)
+                       progress=_progress_printer("simulate"), phys=phys, push=push,
+                       terrain=terrain)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = dict(res.summary)
@@ -122,6 +123,8 @@ def _simulate_and_write(args, report: bool):
         summary["push"] = None if push is None else dict(zip(
             ("f_forward_n", "f_left_n", "f_up_n", "t_start_s", "t_end_s"),
             map(float, push[:5]), strict=True))
+        summary["terrain"] = None if terrain is None else dict(zip(
+            contact.TERRAIN_FIELDS, map(float, terrain), strict=True))
     summary.update(gait.metrics(res.record, cfg))
     plots.write_grf_csv(out / "grf.csv", res.record)
     plots.plot_grf(out / "grf.png", res.record)
@@ -143,13 +146,14 @@ def _simulate_and_write(args, report: bool):
 
 
 def _scenario_inputs(path, vec, cfg, duration):
-    """The physical parameters and the push row of a scenario file
-    (:func:`reflex_mjx.scenario.resolve_push`)."""
+    """The physical parameters, the push row (:func:`reflex_mjx.scenario.resolve_push`)
+    and the terrain row (None on a plane) of a scenario file."""
     from reflex_mjx import scenario
 
     sc = scenario.load(path, duration)
     phys = sc.phys()
-    return phys, scenario.resolve_push(sc, vec, cfg, phys, duration)
+    terrain = sc.terrain_row() if sc.has_terrain else None
+    return phys, scenario.resolve_push(sc, vec, cfg, phys, duration), terrain
 
 
 def cmd_perturb(args) -> int:

@@ -16,6 +16,10 @@ slide -> stick when |v_t| < xdot_st (anchor := point); stick -> slide when
 The ground is a plane of arbitrary orientation (``Ground``): depth is measured
 along its normal, so inclines and cross-slopes work in 3D (SG2013 Fig. 2c).
 Depth >= 0 when penetrating (the opposite sign of MJX ``Contact.dist``).
+A walker may instead carry its own terrain (:data:`TERRAIN_FIELDS`,
+:func:`terrain_surface`): a plane with a ramp that starts at some distance and a
+step up or down, as a height profile along the world x axis (the walking
+direction), whose local normal and height each contact point uses.
 
 Array shapes: lumped contacts (2, 2) = (foot l/r, heel/ball); virtual points
 (2, 2, 2) = (foot, contact, inner/outer point).
@@ -162,6 +166,56 @@ def height(p: Array, ground: Ground) -> Array:
     return vec.dot(p - ground.origin, ground.normal)
 
 
+# a walker's terrain row (SimState.terrain), by index: the plane's rise over run
+# along +x and +y; a ramp whose extra rise over run along +x starts at x = ramp_x
+# [m]; a step of height step_h [m] (+ up) at x = step_x [m] whose riser is a steep
+# ramp of width step_w [m] (> 0)
+TERRAIN_FIELDS = ("slope", "cross_slope", "ramp_x", "ramp_slope", "step_x", "step_h",
+                  "step_w")
+FAR = 1.0e6  # [m] where a ramp or step that a row does not have starts
+
+
+def terrain_row(slope: float = 0.0, cross_slope: float = 0.0, ramp_x: float = FAR,
+                ramp_slope: float = 0.0, step_x: float = FAR, step_h: float = 0.0,
+                step_w: float = 0.01) -> tuple[float, ...]:
+    """A terrain row (:data:`TERRAIN_FIELDS`); the defaults are level ground."""
+    return (slope, cross_slope, ramp_x, ramp_slope, step_x, step_h, step_w)
+
+
+def _terrain_z(x: Array, y: Array, row: Array) -> Array:
+    a, b, xr, sr, xs, hs, ws = (row[k] for k in range(len(TERRAIN_FIELDS)))
+    return (a * x + b * y + sr * jnp.maximum(x - xr, 0.0)
+            + hs * jnp.clip((x - xs) / ws, 0.0, 1.0))
+
+
+def terrain_height(p: Array, row: Array) -> Array:
+    """Clearance of points ``p`` (..., 3) above the terrain ``row`` [m]: the
+    height over the ground below them measured as on the row's plane
+    ((z - g) / sqrt(1 + slope^2 + cross_slope^2), :func:`height` on that plane),
+    for the fall tests of segments far from the ground, which the local normal
+    of a step's riser would tilt."""
+    g = _terrain_z(p[..., 0], p[..., 1], row)
+    return (p[..., 2] - g) / jnp.sqrt(1.0 + row[0] * row[0] + row[1] * row[1])
+
+
+def terrain_surface(p: Array, row: Array) -> tuple[Array, Array]:
+    """Height above the terrain and its outward unit normal under points ``p``
+    (..., 3) [m], for the terrain ``row`` (:data:`TERRAIN_FIELDS`).
+
+    The ground is z = g(x, y) = slope x + cross_slope y
+    + ramp_slope max(0, x - ramp_x) + step_h clip((x - step_x) / step_w, 0, 1);
+    the height is (z - g) n_z, the distance to the local tangent plane (exact on
+    each plane piece), and the normal that of the piece under the point."""
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    a, b, xr, sr, xs, hs, ws = (row[k] for k in range(len(TERRAIN_FIELDS)))
+    g = _terrain_z(x, y, row)
+    gx = (a + jnp.where(x > xr, sr, 0.0)
+          + jnp.where((x > xs) & (x < xs + ws), hs / ws, 0.0))
+    gy = b + jnp.zeros_like(x)
+    nz = 1.0 / jnp.sqrt(1.0 + gx * gx + gy * gy)
+    return (z - g) * nz, jnp.stack([-gx * nz, -gy * nz, nz], axis=-1)
+
+
 def safe_norm(x: Array, axis: int = -1) -> tuple[Array, Array]:
     """(|x|, x/|x|) with zero-safe values and gradients (MJX math.norm trick)."""
     sq = jnp.sum(x * x, axis=axis, keepdims=True)
@@ -251,7 +305,9 @@ def init_state(p_virtual: Array) -> ContactState:
 
 def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Array,
            v_virtual: Array, cp: ContactParams, ground: Ground,
-           opts: ContactOptions = ContactOptions()) -> tuple[ContactState, ContactOutput]:
+           opts: ContactOptions = ContactOptions(),
+           surface: tuple[Array, Array] | None = None
+           ) -> tuple[ContactState, ContactOutput]:
     """Contact forces and the updated stiction state.
 
     Args:
@@ -261,14 +317,21 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
       p_virtual, v_virtual: (2, 2, 2, 3) virtual points.
       cp: contact constants. ground: ground plane.
       opts: static options.
+      surface: None (the plane ``ground``), or the (2, 2) heights and (2, 2, 3)
+        normals of the terrain under the lumped contacts
+        (:func:`terrain_surface`), which their virtual points share.
 
     Returns:
       (new state, ContactOutput).
     """
-    n = ground.normal
+    if surface is None:
+        n = nc = ground.normal
+        depth = -height(p_center, ground)  # >= 0 penetrating
+    else:
+        depth, nc = -surface[0], surface[1]
+        n = nc[..., None, :]  # (2, 2, 1, 3): each virtual point's normal
     # --- normal force per lumped contact (D.1)
-    depth = -height(p_center, ground)  # >= 0 penetrating
-    zdot = vec.dot(v_center, n)  # + leaving the ground
+    zdot = vec.dot(v_center, nc)  # + leaving the ground
     if opts.smooth_width > 0.0:
         s = opts.smooth_width * 1e-2
         depth_eff = s * jnp.logaddexp(0.0, depth / s)

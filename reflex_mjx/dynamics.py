@@ -112,7 +112,8 @@ def implicit_euler(env, d: mjx.Data, p_center: Array, c_contact: Array,
 
     Solves (M + dt D) qacc = qfrc_smooth, where D = diag(joint-stop damping)
     + sum_k c_k (J_k^T n)(J_k^T n)^T over the lumped contacts (normal damping
-    c_k along the ground normal n, J_k the point Jacobian), then advances with
+    c_k along the ground normal n, J_k the point Jacobian; ``normal`` is (3,), or
+    (2, 2, 3) with a normal per lumped contact on a walker's terrain), then advances with
     MuJoCo's Euler step (whose own damping solve is disabled in the MJCF).
     With D = 0 this is exactly mjx.forward + mjx.euler (no constraints).
     ``foot_wrench`` is the (force, torque) that ``d.xfrc_applied`` holds for the
@@ -143,7 +144,8 @@ def implicit_euler(env, d: mjx.Data, p_center: Array, c_contact: Array,
     # point Jacobians of the 4 lumped contact centres, projected on n: (2, 2, nv)
     jacp = point_jacp(d, sp, p_center)
     mask = jnp.asarray(sp.foot_dofs, d.qpos.dtype)[:, None, :, None]
-    g = jnp.sum(jacp * mask * normal, axis=-1)
+    nrm = normal if normal.ndim == 1 else normal[:, :, None, :]
+    g = jnp.sum(jacp * mask * nrm, axis=-1)
     D = jnp.diag(joint_damping) + jnp.einsum("fc,fci,fcj->ij", c_contact, g, g)
     A = mjx.full_m(mx, d) + dt * D
     qacc = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(A), qfrc)
@@ -192,10 +194,11 @@ def fused_euler(env, d: mjx.Data, kin: rigid.Kin, qfrc: Array, p_center: Array,
     for i in range(constants.QVEL_HINGE0, t.nv):
         A[(i, i)] = A[(i, i)] + dt * joint_damping[i]
     c = kin.subtree_com[sp.trunk_body]
-    n = (normal[0], normal[1], normal[2])
     for f in range(2):
         dofs = [i for i in range(t.nv) if sp.foot_dofs[f][i]]
         for k in range(p_center.shape[1]):
+            nk = normal if normal.ndim == 1 else normal[f, k]
+            n = (nk[0], nk[1], nk[2])
             off = rigid.vsub((p_center[f, k, 0], p_center[f, k, 1], p_center[f, k, 2]), c)
             g = {i: rigid.dot(rigid.vadd(kin.cdof[i][1], rigid.cross(kin.cdof[i][0], off)), n)
                  for i in dofs}

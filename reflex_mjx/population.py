@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reflex_mjx import sim
+from reflex_mjx import contact, sim
 from reflex_mjx import params as params_lib
 from reflex_mjx.kernels import select
 
@@ -150,40 +150,63 @@ def make_population_eval(env: sim.Env, phys: sim.PhysParams, n_steps: int,
     return eval_pop
 
 
-def make_push_run(env: sim.Env, phys: sim.PhysParams, n_steps: int,
-                  step_kernel: str = "auto", batch: int | None = None):
-    """Function (pvecs (N, 48), push rows (N, 9)) -> dict of (N,) summaries
-    (:func:`reflex_mjx.sim.summarize`) of walkers that start with those
-    ``SimState.push`` rows: the step kernel that ``step_kernel`` selects for ``batch``
-    walkers, else the vmapped XLA step (in chunks on CPU). ``env.cfg.pushes`` must be
-    on. Not jitted."""
-    if not env.cfg.pushes:
-        raise ValueError("push rollouts need SimConfig.pushes = True")
+def make_scenario_run(env: sim.Env, phys: sim.PhysParams, n_steps: int,
+                      step_kernel: str = "auto", batch: int | None = None):
+    """Function (pvecs (N, 48), push rows (N, 9), terrain rows (N, 7)) -> dict of
+    (N,) summaries (:func:`reflex_mjx.sim.summarize`) of walkers that start with
+    those ``SimState.push`` and ``SimState.terrain`` rows (each used where
+    ``env.cfg.pushes`` / ``env.cfg.terrain`` is on, else ignored and may be None):
+    the step kernel that ``step_kernel`` selects for ``batch`` walkers, else the
+    vmapped XLA step (in chunks on CPU). Values of the rows never recompile. Not
+    jitted."""
+    if not (env.cfg.pushes or env.cfg.terrain):
+        raise ValueError("scenario rollouts need SimConfig.pushes or SimConfig.terrain")
     kind = select.step_kernel_kind(env, step_kernel, batch)
 
-    def start(p, row):
-        return sim.init_state(env, p, phys).replace(push=row)
+    def start(p, row, trow):
+        s = sim.init_state(env, p, phys, trow if env.cfg.terrain else None)
+        return s.replace(push=row) if env.cfg.pushes else s
 
     def summary(st):
         return sim.summarize(env, st, n_steps * env.cfg.dt)
 
+    def rows_of(pv, rows, trows):
+        n = pv.shape[0]
+        if rows is None or not env.cfg.pushes:
+            rows = jnp.zeros((n, len(sim.PUSH_FIELDS)), pv.dtype)
+        if trows is None or not env.cfg.terrain:
+            trows = jnp.tile(jnp.asarray(contact.terrain_row(), pv.dtype), (n, 1))
+        return rows, trows
+
     if kind is not None:
         advance = select.backend(kind).make_advance(env, n_steps)
 
-        def run(pv, rows):
-            s = advance(pv, phys, jax.vmap(start)(pv, rows))
+        def run(pv, rows, trows=None):
+            rows, trows = rows_of(pv, rows, trows)
+            s = advance(pv, phys, jax.vmap(start)(pv, rows, trows))
             return jax.vmap(summary)(s)
         return run
 
-    def one(p, row):
-        return summary(sim.advance(env, p, phys, start(p, row), n_steps)[0])
+    def one(p, row, trow):
+        return summary(sim.advance(env, p, phys, start(p, row, trow), n_steps)[0])
 
-    def run_xla(pv, rows):
+    def run_xla(pv, rows, trows=None):
+        rows, trows = rows_of(pv, rows, trows)
         chunk = default_chunk()
         if chunk is None or pv.shape[0] <= chunk:
-            return jax.vmap(one)(pv, rows)
-        return jax.lax.map(lambda a: one(*a), (pv, rows), batch_size=chunk)
+            return jax.vmap(one)(pv, rows, trows)
+        return jax.lax.map(lambda a: one(*a), (pv, rows, trows), batch_size=chunk)
     return run_xla
+
+
+def make_push_run(env: sim.Env, phys: sim.PhysParams, n_steps: int,
+                  step_kernel: str = "auto", batch: int | None = None):
+    """:func:`make_scenario_run` for pushes alone: function (pvecs (N, 48), push
+    rows (N, 9)) -> summaries. ``env.cfg.pushes`` must be on. Not jitted."""
+    if not env.cfg.pushes:
+        raise ValueError("push rollouts need SimConfig.pushes = True")
+    run = make_scenario_run(env, phys, n_steps, step_kernel, batch)
+    return lambda pv, rows: run(pv, rows, None)
 
 
 PUSH_SCORES = ("worst", "mean")

@@ -6,6 +6,11 @@ A scenario file (TOML, SI units) has an optional ``[terrain]`` table and at most
     [terrain]
     slope = 0.05            # incline as rise over run (+ uphill); 0 = level
     cross_slope = 0.0       # rise over run to the walker's left
+    # ramp_start_m = 3.0    # a ramp from this distance ahead of the start [m]
+    # ramp_slope = 0.05     #   that adds this rise over run (+ up)
+    # step_at_m = 3.0       # a step at this distance [m]
+    # step_height_m = 0.05  #   this high [m] (+ up, - down)
+    # step_riser_m = 0.01   #   whose riser is a steep ramp this long [m]
 
     [push]                  # a force pulse on the trunk's centre of mass
     direction = "forward"   # forward | backward | left | right, or [fwd, left, up]
@@ -18,7 +23,11 @@ A scenario file (TOML, SI units) has an optional ``[terrain]`` table and at most
 The direction is in the trunk's heading frame of the moment. Pushes live in each
 walker's state (:data:`reflex_mjx.sim.PUSH_FIELDS`), so a batch of walkers with
 different pushes is one jitted call on every step kernel, and new values never
-recompile; the terrain is one plane per batch (:func:`reflex_mjx.sim.default_phys`).
+recompile. A plane alone is the batch's ground (:func:`reflex_mjx.sim.default_phys`);
+a ramp or a step makes the terrain each walker's own (``SimState.terrain``,
+:data:`reflex_mjx.contact.TERRAIN_FIELDS`), so a batch may also mix terrains
+(:func:`run_scenarios`). Distances are along the world x axis, the walker's
+initial heading, from its start at x = 0.
 
 :func:`robustness_map` runs a grid of push magnitude x gait phase x start offset in
 one call and reduces it to survival fraction, recovery steps and lateral COM
@@ -39,8 +48,11 @@ from reflex_mjx import constants
 DIRECTIONS = {"forward": (1.0, 0.0, 0.0), "backward": (-1.0, 0.0, 0.0),
               "left": (0.0, 1.0, 0.0), "right": (0.0, -1.0, 0.0)}
 MAX_SLOPE = 0.5  # rise over run (26.6 deg): steeper is refused
+MAX_STEP_M = 0.3  # step height [m]: higher (or deeper) is refused
+MIN_AHEAD_M = 0.5  # ramps and steps start this far ahead of the start or more [m]
 _TOP = {"terrain", "push"}
-_TERRAIN = {"slope", "cross_slope"}
+_TERRAIN = {"slope", "cross_slope", "ramp_start_m", "ramp_slope", "step_at_m",
+            "step_height_m", "step_riser_m"}
 _PUSH = {"direction", "magnitude_n", "impulse_bws", "duration_s", "start_s",
          "start_phase_pct", "leg", "after_s"}
 
@@ -72,11 +84,33 @@ class Push:
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
-    """Terrain (rise over run) and an optional push."""
+    """Terrain (rise over run; a ramp and a step, None where there is none) and an
+    optional push."""
 
     slope: float = 0.0
     cross_slope: float = 0.0
     push: Push | None = None
+    ramp_start_m: float | None = None
+    ramp_slope: float = 0.0
+    step_at_m: float | None = None
+    step_height_m: float = 0.0
+    step_riser_m: float = 0.01
+
+    @property
+    def has_terrain(self) -> bool:
+        """Whether the ground is more than a plane (then each walker carries it)."""
+        return self.ramp_start_m is not None or self.step_at_m is not None
+
+    def terrain_row(self) -> tuple[float, ...]:
+        """The walker's terrain row (:data:`reflex_mjx.contact.TERRAIN_FIELDS`)."""
+        from reflex_mjx import contact
+
+        far = contact.FAR
+        return contact.terrain_row(
+            self.slope, self.cross_slope,
+            far if self.ramp_start_m is None else self.ramp_start_m, self.ramp_slope,
+            far if self.step_at_m is None else self.step_at_m, self.step_height_m,
+            self.step_riser_m)
 
     def phys(self, dtype=None):
         """The batch's physical parameters: the paper's, on this plane."""
@@ -131,10 +165,31 @@ def from_mapping(raw: dict, duration: float | None = None) -> Scenario:
                             f"(known: {sorted(_TERRAIN)})")
     slope = _number(terrain, "slope", "terrain") or 0.0
     cross = _number(terrain, "cross_slope", "terrain") or 0.0
-    for name, v in (("slope", slope), ("cross_slope", cross)):
+    ramp_x = _number(terrain, "ramp_start_m", "terrain")
+    ramp = _number(terrain, "ramp_slope", "terrain")
+    step_x = _number(terrain, "step_at_m", "terrain")
+    step_h = _number(terrain, "step_height_m", "terrain")
+    riser = _number(terrain, "step_riser_m", "terrain", positive=True)
+    if (ramp_x is None) != (ramp is None):
+        raise ScenarioError("a ramp needs both terrain.ramp_start_m and terrain.ramp_slope")
+    if (step_x is None) != (step_h is None):
+        raise ScenarioError("a step needs both terrain.step_at_m and terrain.step_height_m")
+    if riser is not None and step_x is None:
+        raise ScenarioError("terrain.step_riser_m without a step (terrain.step_at_m)")
+    for name, v in (("ramp_start_m", ramp_x), ("step_at_m", step_x)):
+        if v is not None and v < MIN_AHEAD_M:
+            raise ScenarioError(f"terrain.{name} = {v} m: ramps and steps start at least "
+                                f"{MIN_AHEAD_M} m ahead of the start (x = 0)")
+    slopes = [("slope", slope), ("cross_slope", cross)]
+    if ramp is not None:
+        slopes += [("ramp_slope", ramp), ("slope + ramp_slope", slope + ramp)]
+    for name, v in slopes:
         if abs(v) > MAX_SLOPE:
             raise ScenarioError(f"terrain.{name} = {v} is steeper than the walker can "
                                 f"stand on (|rise over run| <= {MAX_SLOPE})")
+    if step_h is not None and abs(step_h) > MAX_STEP_M:
+        raise ScenarioError(f"terrain.step_height_m = {step_h} m is higher than a walker "
+                            f"can step (|height| <= {MAX_STEP_M} m)")
     push = None
     if "push" in raw:
         p = raw["push"]
@@ -171,7 +226,8 @@ def from_mapping(raw: dict, duration: float | None = None) -> Scenario:
                                 f"{duration} s rollout")
         push = Push(direction_vector(p.get("direction", "forward")), mag, dur, start, phase,
                     leg, after)
-    return Scenario(slope, cross, push)
+    return Scenario(slope, cross, push, ramp_x, ramp or 0.0, step_x, step_h or 0.0,
+                    0.01 if riser is None else riser)
 
 
 def load(path, duration: float | None = None) -> Scenario:
@@ -209,12 +265,14 @@ def push_row(direction, magnitude_n: float, start_s: float, duration_s: float) -
     return row
 
 
-def heel_strikes(vec, cfg, phys, duration: float) -> dict:
+def heel_strikes(vec, cfg, phys, duration: float, terrain=None) -> dict:
     """Heel-strike times [s] of both legs on the unperturbed walk
-    ({"left": [...], "right": [...]}), and whether it fell."""
+    ({"left": [...], "right": [...]}), and whether it fell; ``terrain``: the
+    walker's terrain row, if any."""
     from reflex_mjx import api, gait
 
-    res = api.simulate(vec, duration=duration, cfg=cfg, record_every=4, phys=phys)
+    res = api.simulate(vec, duration=duration, cfg=cfg, record_every=4, phys=phys,
+                       terrain=terrain)
     ev = gait.events(res.record)
     return {"heel_strikes": ev["heel_strikes"], "fell": res.summary["fell"]}
 
@@ -246,7 +304,8 @@ def resolve_push(sc: Scenario, vec, cfg, phys, duration: float) -> np.ndarray | 
         return None
     start = p.start_s
     if start is None:
-        ref = heel_strikes(vec, cfg, phys, duration)
+        ref = heel_strikes(vec, cfg, phys, duration,
+                           sc.terrain_row() if sc.has_terrain else None)
         start = phase_starts(ref["heel_strikes"][p.leg], p.start_phase_pct, p.after_s, 1)[0]
     _check_push_end(start, p.duration_s, duration)
     return push_row(p.direction, p.magnitude_n, start, p.duration_s)
@@ -270,6 +329,46 @@ def run_pushes(vec, cfg, phys, pushes: np.ndarray, duration: float,
     rows = jnp.asarray(pushes, jnp.float32)
     run = population.make_push_run(env, phys, n_steps, step_kernel, len(pushes))
     return jax.device_get(jax.jit(run)(pv, rows))
+
+
+def run_scenarios(vecs, cfg, scenarios: list[Scenario], duration: float,
+                  step_kernel: str = "auto") -> dict:
+    """Summaries (numpy, leading axis N) of N walkers, walker k with parameters
+    ``vecs[k]`` ((N, 48), or one (48,) vector for all) in ``scenarios[k]``: one
+    jitted call. Where the scenarios differ in their plane or any has a ramp or
+    a step, every walker carries its terrain row (``cfg.terrain``); pushes given by
+    gait phase are placed on each scenario's unperturbed walk first."""
+    import jax
+    import jax.numpy as jnp
+
+    from reflex_mjx import population, sim
+
+    if not scenarios:
+        raise ScenarioError("no scenarios to run")
+    vecs = np.asarray(vecs, np.float32)
+    if vecs.ndim == 1:
+        vecs = np.tile(vecs, (len(scenarios), 1))
+    if len(vecs) != len(scenarios):
+        raise ScenarioError(f"{len(vecs)} parameter vectors for {len(scenarios)} scenarios")
+    planes = {(sc.slope, sc.cross_slope) for sc in scenarios}
+    terrain = len(planes) > 1 or any(sc.has_terrain for sc in scenarios)
+    pushes = any(sc.push is not None for sc in scenarios)
+    if not (terrain or pushes):  # one plane, nothing else: the plain batch
+        from reflex_mjx import api
+
+        return api.simulate_batch(vecs, duration, cfg, scenarios[0].phys(), step_kernel)
+    rows = np.zeros((len(scenarios), len(sim.PUSH_FIELDS)), np.float32)
+    for k, sc in enumerate(scenarios):
+        if sc.push is not None:
+            rows[k] = resolve_push(sc, vecs[k], cfg, sc.phys(), duration)
+    phys = sim.default_phys() if terrain else scenarios[0].phys()
+    cfg = sim.with_options(cfg, terrain=terrain, pushes=pushes)
+    trows = np.array([sc.terrain_row() for sc in scenarios], np.float32)
+    env = sim.make_env(cfg)
+    run = population.make_scenario_run(env, phys, sim.n_steps_for(duration, cfg.dt),
+                                       step_kernel, len(scenarios))
+    return jax.device_get(jax.jit(run)(jnp.asarray(vecs), jnp.asarray(rows),
+                                       jnp.asarray(trows)))
 
 
 def robustness_map(vec, cfg, direction, magnitudes, phases, offsets: int = 4,

@@ -59,6 +59,10 @@ class SimConfig:
       pushes: apply the force pulse that each walker's ``SimState.push`` holds
         (:mod:`reflex_mjx.scenario`; False, the default, leaves it out of the
         step, so the paper model's step does no extra work).
+      terrain: walk on the terrain that each walker's ``SimState.terrain`` row
+        holds (:data:`reflex_mjx.contact.TERRAIN_FIELDS`: a plane, a ramp, a
+        step) instead of the batch's plane ``PhysParams.ground`` (False, the
+        default, keeps the plane and its cheaper step).
       fused_stages: True makes the fused pipeline materialise each stage (tree
         level, elimination group) behind an optimisation barrier, so that XLA
         does not re-compute shared scalar chains inside every consumer; False
@@ -81,6 +85,7 @@ class SimConfig:
     pipeline: str = static_field(default="fused")
     fused_stages: bool | str = static_field(default="auto")
     pushes: bool = static_field(default=False)
+    terrain: bool = static_field(default=False)
 
 
 PIPELINES = ("lean", "mjx", "fused")
@@ -183,6 +188,8 @@ class SimState:
         [N], start and end time [s], the COM (x, y) when it started [m], the
         largest lateral COM excursion from there [m], the heel strikes before
         it); zeros: no push. Applied only with ``SimConfig.pushes``.
+      terrain: (7,) the walker's ground (:data:`reflex_mjx.contact.TERRAIN_FIELDS`);
+        used only with ``SimConfig.terrain``.
     """
 
     data: mjx.Data
@@ -201,6 +208,7 @@ class SimState:
     h0: Array
     shaping: Array
     push: Array
+    terrain: Array
 
 
 # SimState.push, by index
@@ -308,11 +316,14 @@ def initial_qpos(env: Env, p: dict) -> tuple[Array, Array]:
     return qpos, qvel
 
 
-def init_state(env: Env, pvec: Array, phys: PhysParams) -> SimState:
+def init_state(env: Env, pvec: Array, phys: PhysParams, terrain: Array | None = None
+               ) -> SimState:
     """Initial state: feet placed per spec F.3, muscles per spec A.5.
 
     Args:
       env: static environment. pvec: (48,) parameters. phys: physical params.
+      terrain: (7,) the walker's terrain row (``SimConfig.terrain``; None: level
+        ground), on which the feet are placed.
     """
     p = params_lib.as_dict(pvec, env.table)
     mx, sp, cfg = env.mx, env.spec, env.cfg
@@ -323,11 +334,13 @@ def init_state(env: Env, pvec: Array, phys: PhysParams) -> SimState:
     d = d.replace(qpos=qpos, qvel=qvel)
     d = mjx.kinematics(mx, d)
     c_sites, _, v_sites, _ = _ids(env)
-    h = contact.height(d.site_xpos[c_sites], phys.ground)  # (2, 2)
+    row = jnp.asarray(contact.terrain_row() if terrain is None else terrain, dtype)
+    h, nz = _heights(cfg, d.site_xpos[c_sites], phys, row)  # (2, 2)
     st = 1 if cfg.stance_leg == "r" else 0
-    h_min = jnp.min(h[st]) if cfg.initial_height == "stance" else jnp.min(h)
-    # shift the trunk along z so that the chosen point touches the plane
-    dz = -h_min / phys.ground.normal[2]
+    hs = h[st] if cfg.initial_height == "stance" else h.reshape(-1)
+    nzs = nz[st] if cfg.initial_height == "stance" else nz.reshape(-1)
+    # shift the trunk along z so that the chosen point touches the ground
+    dz = -jnp.min(hs) / nzs[jnp.argmin(hs)]
     qpos = qpos.at[2].add(dz)
     d = d.replace(qpos=qpos)
     d = mjx.fwd_position(mx, d)
@@ -370,7 +383,28 @@ def init_state(env: Env, pvec: Array, phys: PhysParams) -> SimState:
         h0=d.xipos[sp.trunk_body, 2],
         shaping=jnp.zeros(len(cost.SHAPING_TERMS), dtype),
         push=jnp.zeros(len(PUSH_FIELDS), dtype),
+        terrain=row,
     )
+
+
+def _clearance(cfg: SimConfig, p: Array, phys: PhysParams, row: Array) -> Array:
+    """Heights of points (..., 3) far from the ground [m] (the fall tests): over
+    the batch's plane, or the walker's terrain (:func:`contact.terrain_height`)."""
+    if cfg.terrain:
+        return contact.terrain_height(p, row)
+    return contact.height(p, phys.ground)
+
+
+def _heights(cfg: SimConfig, p: Array, phys: PhysParams, row: Array
+             ) -> tuple[Array, Array]:
+    """Heights of points (..., 3) above the ground [m] and the z part of its
+    normal there: the batch's plane, or with ``cfg.terrain`` the walker's terrain
+    ``row``."""
+    if cfg.terrain:
+        h, n = contact.terrain_surface(p, row)
+        return h, n[..., 2]
+    h = contact.height(p, phys.ground)
+    return h, jnp.broadcast_to(phys.ground.normal[2], h.shape)
 
 
 # ---------------------------------------------------------------------------
@@ -456,8 +490,9 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     c_sites, c_body, v_sites, v_body = _ids(env)
     pc, vc = dynamics.site_vel(d, sp, c_sites, c_body)
     pv, vv = dynamics.site_vel(d, sp, v_sites, v_body)
+    surface = contact.terrain_surface(pc, s.terrain) if cfg.terrain else None
     cstate, cout = contact.forces(s.contact, pc, vc, pv, vv, phys.contact, phys.ground,
-                                  cfg.contact)
+                                  cfg.contact, surface)
     feet = np.array(sp.foot_bodies)
     f_pts = cout.force.reshape(2, -1, 3)
     p_pts = pv.reshape(2, -1, 3)
@@ -530,7 +565,8 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     damping = vec.place(constants.NV, constants.QVEL_HINGE0, lim_damping.reshape(-1))
 
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
-    d = dynamics.implicit_euler(env, d, pc, cout.damping, phys.ground.normal, damping, kin,
+    normal = phys.ground.normal if surface is None else surface[1]
+    d = dynamics.implicit_euler(env, d, pc, cout.damping, normal, damping, kin,
                                 (f_foot, tau_foot), shank_wrench, trunk_force)
 
     # ---- gait bookkeeping and fall detection (on the state at the step start)
@@ -543,8 +579,8 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
     if cfg.pushes:  # heel strikes before the push starts
         n0 = jnp.where(t < push[3], sstate.n_strikes.astype(dtype), push[8])
         push = jnp.concatenate([push[:8], n0[None]])
-    seg_h = contact.height(legs[:, :2], phys.ground)  # hips and knees
-    trunk_h = contact.height(d.xipos[sp.trunk_body], phys.ground)
+    seg_h = _clearance(cfg, legs[:, :2], phys, s.terrain)  # hips and knees
+    trunk_h = _clearance(cfg, d.xipos[sp.trunk_body], phys, s.terrain)
     ok = (joints.joints_in_range(phi, cfg.fall)
           & (trunk_h >= cfg.fall.min_height_frac * s.h0)
           & vec.all_small(seg_h > cfg.fall.segment_clearance)
@@ -556,7 +592,7 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
         data=d, muscle=mstate, contact=cstate, reflex=rstate, buf_long=s.buf_long,
         buf_mid=s.buf_mid, buf_short=s.buf_short, steady=sstate, i=s.i + 1, alive=alive,
         fall_time=s.fall_time + dt * alive, energy=s.energy + dt * power * alive,
-        com0=s.com0, h0=s.h0, shaping=s.shaping, push=push)
+        com0=s.com0, h0=s.h0, shaping=s.shaping, push=push, terrain=s.terrain)
     if shaping_on:  # the search-shaping integrals (all zero with the paper's cost)
         rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading)
         new = new.replace(shaping=s.shaping + dt * rate * alive)

@@ -1,0 +1,179 @@
+"""A walker's own terrain (ramps, steps; contact.TERRAIN_FIELDS): the surface is
+right where it should be and nothing changes where it should not."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reflex_mjx import contact, params, scenario, sim
+
+F32 = jnp.float32
+LEAN = sim.SimConfig(pipeline="lean")
+
+
+def _surface(points, **row):
+    h, n = contact.terrain_surface(jnp.asarray(points, F32),
+                                   jnp.asarray(contact.terrain_row(**row), F32))
+    return np.asarray(h), np.asarray(n)
+
+
+def test_level_row_is_the_level_plane():
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-2, 2, (5, 3))
+    h, n = _surface(p)
+    np.testing.assert_array_equal(h, p[:, 2].astype(np.float32))
+    np.testing.assert_array_equal(np.abs(n), np.tile([0.0, 0.0, 1.0], (5, 1)))
+
+
+def test_plane_row_equals_the_plane_ground():
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-2, 2, (20, 3)).astype(np.float32)
+    h, n = _surface(p, slope=0.05, cross_slope=-0.02)
+    g = contact.ground_from_slope(math.atan(0.05), math.atan(-0.02))
+    np.testing.assert_allclose(h, np.asarray(contact.height(jnp.asarray(p), g)), atol=2e-6)
+    np.testing.assert_allclose(n, np.tile(np.asarray(g.normal), (20, 1)), atol=1e-6)
+    clear = np.asarray(contact.terrain_height(jnp.asarray(p), jnp.asarray(
+        contact.terrain_row(slope=0.05, cross_slope=-0.02), F32)))
+    np.testing.assert_allclose(clear, h, atol=2e-6)
+
+
+def test_ramp_starts_where_it_should():
+    # before the ramp: level; after: the plane of slope 0.1 through (2, 0, 0)
+    p = np.array([[1.0, 0.0, 0.3], [1.99, 0.5, 0.0], [3.0, 0.0, 0.1 + 0.05]])
+    h, n = _surface(p, ramp_x=2.0, ramp_slope=0.1)
+    np.testing.assert_allclose(h[:2], p[:2, 2], atol=1e-7)
+    np.testing.assert_allclose(n[:2], [[0, 0, 1]] * 2, atol=1e-7)
+    c = 1 / math.sqrt(1.01)
+    np.testing.assert_allclose(h[2], 0.05 * c, atol=1e-6)  # 5 cm above, vertically
+    np.testing.assert_allclose(n[2], [-0.1 * c, 0.0, c], atol=1e-6)
+
+
+def test_step_up_and_down():
+    # a 5 cm step up at x = 1: the upper tread is at z = 0.05 from x = 1.01 on
+    p = np.array([[0.9, 0.0, 0.02], [1.2, 0.0, 0.07], [1.2, 0.0, 0.03]])
+    h, n = _surface(p, step_x=1.0, step_h=0.05)
+    np.testing.assert_allclose(h, [0.02, 0.02, -0.02], atol=1e-6)
+    np.testing.assert_allclose(n[1], [0, 0, 1], atol=1e-7)
+    # the riser is a steep ramp: its normal points back, against the walking direction
+    hr, nr = _surface([[1.005, 0.0, 0.0]], step_x=1.0, step_h=0.05)
+    assert hr[0] < 0 and nr[0, 0] < -0.9 and nr[0, 2] > 0
+    hd, _ = _surface([[1.2, 0.0, -0.03]], step_x=1.0, step_h=-0.05)
+    np.testing.assert_allclose(hd, [0.02], atol=1e-6)  # 2 cm above the lower tread
+
+
+def test_contact_force_is_along_the_ramp_normal(contact_params):
+    # both feet 1 mm into an uphill ramp of 20 %, resting: the force is normal to it
+    row = jnp.asarray(contact.terrain_row(ramp_x=0.5, ramp_slope=0.2), F32)
+    pc = np.zeros((2, 2, 3))
+    pc[:, 0, 0], pc[:, 1, 0] = 1.0, 1.2
+    pc[0, :, 1], pc[1, :, 1] = 0.1, -0.1
+    pc[..., 2] = 0.2 * (pc[..., 0] - 0.5) - 0.001 * math.sqrt(1.04)
+    pv = np.repeat(pc[:, :, None, :], 2, axis=2)
+    pc, pv = jnp.asarray(pc, F32), jnp.asarray(pv, F32)
+    surface = contact.terrain_surface(pc, row)
+    np.testing.assert_allclose(np.asarray(surface[0]), -0.001, atol=2e-6)
+    _, out = contact.forces(contact.init_state(pv), pc, jnp.zeros_like(pc), pv,
+                            jnp.zeros_like(pv), contact_params,
+                            contact.ground_from_slope(0.0), surface=surface)
+    f = np.asarray(out.foot_force)
+    n = np.array([-0.2, 0.0, 1.0]) / math.sqrt(1.04)
+    for k in range(2):
+        np.testing.assert_allclose(f[k] / np.linalg.norm(f[k]), n, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(out.normal), 81.5e3 * 0.001, rtol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def steps(fast_compile):
+    """One jitted step of the nominal walker: the batch's plane, and the walker's
+    own terrain."""
+    phys = sim.default_phys()
+    pv = jnp.asarray(params.default_table().nominal, F32)
+    out = {}
+    for on in (False, True):
+        env = sim.make_env(sim.with_options(LEAN, terrain=on))
+        init = jax.jit(lambda p, row, e=env: sim.init_state(e, p, phys, row))
+        fn = jax.jit(lambda s, e=env: sim.step(e, pv, phys, s)[0])
+        row = jnp.asarray(contact.terrain_row(), F32)
+        s0 = init.lower(pv, row).compile(fast_compile)(pv, row)
+        out[on] = (init.lower(pv, row).compile(fast_compile), fn.lower(s0).compile(fast_compile))
+    return out, pv
+
+
+def _leaves(s):
+    return [np.asarray(x) for x in jax.tree.leaves(s.replace(terrain=None))]
+
+
+def test_level_terrain_equals_the_plane(steps):
+    (init0, f0), (init1, f1) = steps[0][False], steps[0][True]
+    pv = steps[1]
+    row = jnp.asarray(contact.terrain_row(), F32)
+    a, b = init0(pv, row), init1(pv, row)
+    for x, y in zip(_leaves(a), _leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(_leaves(f0(a)), _leaves(f1(b)), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_ramp_and_step_ahead_change_nothing_at_the_start(steps):
+    (_, f0), (init1, f1) = steps[0][False], steps[0][True]
+    pv = steps[1]
+    ref = f1(init1(pv, jnp.asarray(contact.terrain_row(), F32)))
+    for row in (contact.terrain_row(ramp_x=2.0, ramp_slope=0.1),
+                contact.terrain_row(step_x=1.0, step_h=-0.1)):
+        got = f1(init1(pv, jnp.asarray(row, F32)))
+        for x, y in zip(_leaves(ref), _leaves(got), strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_start_on_a_plane_row_is_placed_as_on_the_plane(steps):
+    init1 = steps[0][True][0]
+    pv = steps[1]
+    s = init1(pv, jnp.asarray(contact.terrain_row(slope=0.05), F32))
+    env = sim.make_env(LEAN)
+    ref = jax.jit(lambda p: sim.init_state(env, p, scenario.Scenario(slope=0.05).phys()))(pv)
+    np.testing.assert_allclose(np.asarray(s.data.qpos), np.asarray(ref.data.qpos), atol=2e-6)
+
+
+@pytest.mark.parametrize("terrain, match", [
+    ({"ramp_start_m": 3.0}, "both"),
+    ({"step_height_m": 0.05}, "both"),
+    ({"step_riser_m": 0.02}, "without a step"),
+    ({"ramp_start_m": 0.1, "ramp_slope": 0.05}, "ahead"),
+    ({"ramp_start_m": 3.0, "ramp_slope": 0.6}, "steeper"),
+    ({"slope": 0.3, "ramp_start_m": 3.0, "ramp_slope": 0.3}, "steeper"),
+    ({"step_at_m": 3.0, "step_height_m": 0.5}, "higher"),
+    ({"step_at_m": 3.0, "step_height_m": 0.05, "step_riser_m": 0.0}, "positive"),
+])
+def test_bad_terrain_is_refused(terrain, match):
+    with pytest.raises(scenario.ScenarioError, match=match):
+        scenario.from_mapping({"terrain": terrain})
+
+
+def test_scenario_terrain_row():
+    sc = scenario.from_mapping({"terrain": {"slope": 0.01, "step_at_m": 3.0,
+                                            "step_height_m": -0.04}})
+    assert sc.has_terrain and not scenario.Scenario(slope=0.05).has_terrain
+    row = dict(zip(contact.TERRAIN_FIELDS, sc.terrain_row(), strict=True))
+    assert row["slope"] == 0.01 and row["step_x"] == 3.0 and row["step_h"] == -0.04
+    assert row["ramp_slope"] == 0.0 and row["ramp_x"] >= contact.FAR
+
+
+@pytest.mark.slow  # two batch shapes of the C kernel's evaluation: 1-3 minutes here
+def test_terrain_grid_point_alone_equals_the_point_in_the_grid():
+    """Walkers of one batch do not interact: a terrain run alone gives the summary it
+    gives inside a batch of other terrains, and a 4 cm step 0.5 m ahead changes the
+    walk once the feet reach it."""
+    vec = params.load(params.ASSETS / "params" / "walk_1p3_tightrope.toml")
+    scs = [scenario.Scenario(), scenario.Scenario(step_at_m=0.5, step_height_m=0.04),
+           scenario.Scenario(slope=0.02)]
+    grid = scenario.run_scenarios(vec, sim.SimConfig(), scs, 1.0)
+    alone = scenario.run_scenarios(vec, sim.SimConfig(), scs[1:2] + scs[:1], 1.0)
+    for k in ("t_walk", "distance_m", "energy_J"):
+        np.testing.assert_array_equal(np.asarray(grid[k])[1], np.asarray(alone[k])[0])
+        np.testing.assert_array_equal(np.asarray(grid[k])[0], np.asarray(alone[k])[1])
+    assert float(grid["energy_J"][1]) != float(grid["energy_J"][0])
