@@ -79,6 +79,8 @@ def summary_to_json(out: dict, duration: float, n_steps: int, dt: float,
         "energy_J": _json_scalar(out["energy_J"]),
         "cot_J_per_kg_m": _json_scalar(out["cot"]),
         "v_avg_steady_mps": _json_scalar(out["v_avg"]),
+        **({"schedule_speed_error_mps": _json_scalar(out["schedule_speed_error_mps"])}
+           if "schedule_speed_error_mps" in out else {}),
     }
 
 

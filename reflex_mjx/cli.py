@@ -110,7 +110,7 @@ def _simulate_and_write(args, report: bool):
     record_every = max(1, int(round(args.record_dt / cfg.dt)))
     phys, push, terrain, scen = None, None, None, getattr(args, "scenario", None)
     if scen:
-        phys, push, terrain = _scenario_inputs(scen, vec, cfg, args.duration)
+        cfg, phys, push, terrain = _scenario_inputs(scen, vec, cfg, args.duration)
     res = api.simulate(vec, duration=args.duration, cfg=cfg, record_every=record_every,
                        progress=_progress_printer("simulate"), phys=phys, push=push,
                        terrain=terrain)
@@ -146,14 +146,16 @@ def _simulate_and_write(args, report: bool):
 
 
 def _scenario_inputs(path, vec, cfg, duration):
-    """The physical parameters, the push row (:func:`reflex_mjx.scenario.resolve_push`)
-    and the terrain row (None on a plane) of a scenario file."""
+    """The simulation config (with the scenario's v_tgt schedule), the physical
+    parameters, the push row (:func:`reflex_mjx.scenario.resolve_push`) and the
+    terrain row (None on a plane) of a scenario file."""
     from reflex_mjx import scenario
 
     sc = scenario.load(path, duration)
     phys = sc.phys()
     terrain = sc.terrain_row() if sc.has_terrain else None
-    return phys, scenario.resolve_push(sc, vec, cfg, phys, duration), terrain
+    return (sc.sim_config(cfg), phys, scenario.resolve_push(sc, vec, cfg, phys, duration),
+            terrain)
 
 
 def cmd_perturb(args) -> int:

@@ -23,6 +23,8 @@ eq. (6) is kept:
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
 
 from reflex_mjx.types import Array, static_field, struct
@@ -40,6 +42,12 @@ class CostConfig:
         shaping: t_walk is replaced by the time needed to cover the forward
         progress at the target speed, clipped to [0, t_walk], so that standing
         still or walking backwards before a fall earns nothing).
+      v_schedule: a schedule of the target forward speed, ((t_0, v_0), (t_1, v_1),
+        ...) [s, m/s] with increasing t_k: v_k from t_k on. () (default) keeps the
+        constant ``v_target``. With a schedule, the speed error of the steady
+        branch is the mean over its segments of |mean forward COM speed in the
+        segment - v_k| (:func:`schedule_error`; a segment ends at the next t_k or
+        at the end of the walk), in place of |v_avg - v_target|.
     """
 
     c1: float = static_field(default=10.0)
@@ -56,6 +64,35 @@ class CostConfig:
     w_trunk: float = static_field(default=0.0)
     shaping_cap: float = static_field(default=50.0)
     shaping_branches: str = static_field(default="walking")
+    v_schedule: tuple = static_field(default=())
+
+
+def check_schedule(schedule) -> tuple:
+    """A validated v_tgt schedule as a tuple of (t [s], v [m/s]) pairs."""
+    out = tuple((float(t), float(v)) for t, v in schedule)
+    ts = [t for t, _ in out]
+    if any(not math.isfinite(x) for pair in out for x in pair):
+        raise ValueError("v_tgt schedule entries must be finite numbers")
+    if out and (ts[0] < 0 or any(b <= a for a, b in zip(ts, ts[1:]))):
+        raise ValueError(f"v_tgt schedule times must be >= 0 and increase, got {ts}")
+    return out
+
+
+def schedule_error(marks: Array, x_end: Array, t_end: Array, schedule: tuple) -> Array:
+    """Mean over the schedule's segments of |segment speed - target| [m/s].
+
+    Args:
+      marks: (K,) forward COM position at each t_k [m] (the state's record).
+      x_end, t_end: forward COM position [m] and time [s] at the end of the walk.
+      schedule: ((t_k, v_k), ...).
+    """
+    errs = []
+    for k, (t0, v) in enumerate(schedule):
+        t1, x1 = ((schedule[k + 1][0], marks[k + 1]) if k + 1 < len(schedule)
+                  else (t_end, x_end))
+        span = jnp.maximum(t1 - t0, 1e-3)
+        errs.append(jnp.abs((x1 - marks[k]) / span - v))
+    return sum(errs) / len(errs)
 
 
 SHAPING_TERMS = ("grf", "stop", "width", "trunk")
@@ -105,8 +142,8 @@ def cost_of_transport(energy: Array, mass: float, distance: Array,
 
 def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Array,
           energy: Array, distance: Array, mass: float, cfg: CostConfig = CostConfig(),
-          displacement: Array | None = None, shaping: Array | None = None
-          ) -> tuple[Array, dict]:
+          displacement: Array | None = None, shaping: Array | None = None,
+          v_err: Array | None = None) -> tuple[Array, dict]:
     """Eq. (6) from rollout summaries.
 
     Args:
@@ -118,6 +155,8 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
         ``fall_measure="progress"``).
       shaping: () search-shaping penalty (:func:`shaping_penalty`), added to the
         steady and non-steady branches; None = 0.
+      v_err: () the speed error of the steady branch [m/s] where a schedule
+        gives it (:func:`schedule_error`); None: |v_avg - v_target|.
 
     Returns:
       (J, terms) with the branch values in ``terms``.
@@ -125,7 +164,8 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
     c_e = cost_of_transport(energy, mass, distance, cfg)
     dv2 = jnp.sum((v_avg - jnp.asarray(cfg.v_target, v_avg.dtype)) ** 2)
     nz = dv2 != 0.0  # zero-safe sqrt (finite gradient at v_avg = v_target; NaN stays NaN)
-    v_err = jnp.where(nz, jnp.sqrt(jnp.where(nz, dv2, 1.0)), 0.0)
+    if v_err is None:
+        v_err = jnp.where(nz, jnp.sqrt(jnp.where(nz, dv2, 1.0)), 0.0)
     if cfg.fall_measure == "time":
         walked = t_walk
     elif cfg.fall_measure == "progress":

@@ -12,6 +12,10 @@ A scenario file (TOML, SI units) has an optional ``[terrain]`` table and at most
     # step_height_m = 0.05  #   this high [m] (+ up, - down)
     # step_riser_m = 0.01   #   whose riser is a steep ramp this long [m]
 
+    [task]
+    v_tgt = [[0.0, 1.3], [10.0, 1.6]]  # target forward speed of the cost from each
+                            # time on [[s, m/s], ...] (cost.v_schedule)
+
     [push]                  # a force pulse on the trunk's centre of mass
     direction = "forward"   # forward | backward | left | right, or [fwd, left, up]
     magnitude_n = 150.0     # [N]; or impulse_bws = 0.1 (body-weight seconds)
@@ -50,7 +54,8 @@ DIRECTIONS = {"forward": (1.0, 0.0, 0.0), "backward": (-1.0, 0.0, 0.0),
 MAX_SLOPE = 0.5  # rise over run (26.6 deg): steeper is refused
 MAX_STEP_M = 0.3  # step height [m]: higher (or deeper) is refused
 MIN_AHEAD_M = 0.5  # ramps and steps start this far ahead of the start or more [m]
-_TOP = {"terrain", "push"}
+_TOP = {"terrain", "push", "task"}
+_TASK = {"v_tgt"}
 _TERRAIN = {"slope", "cross_slope", "ramp_start_m", "ramp_slope", "step_at_m",
             "step_height_m", "step_riser_m"}
 _PUSH = {"direction", "magnitude_n", "impulse_bws", "duration_s", "start_s",
@@ -95,6 +100,15 @@ class Scenario:
     step_at_m: float | None = None
     step_height_m: float = 0.0
     step_riser_m: float = 0.01
+    v_schedule: tuple = ()
+
+    def sim_config(self, cfg):
+        """``cfg`` with this scenario's v_tgt schedule in its cost (if it has one)."""
+        from reflex_mjx import sim
+
+        if not self.v_schedule:
+            return cfg
+        return sim.with_options(cfg, **{"cost.v_schedule": self.v_schedule})
 
     @property
     def has_terrain(self) -> bool:
@@ -190,6 +204,27 @@ def from_mapping(raw: dict, duration: float | None = None) -> Scenario:
     if step_h is not None and abs(step_h) > MAX_STEP_M:
         raise ScenarioError(f"terrain.step_height_m = {step_h} m is higher than a walker "
                             f"can step (|height| <= {MAX_STEP_M} m)")
+    task = raw.get("task", {})
+    if not isinstance(task, dict):
+        raise ScenarioError("[task] must be a table")
+    if set(task) - _TASK:
+        raise ScenarioError(f"unknown task field(s) {sorted(set(task) - _TASK)} "
+                            f"(known: {sorted(_TASK)})")
+    schedule = ()
+    if "v_tgt" in task:
+        from reflex_mjx import cost
+
+        sched = task["v_tgt"]
+        if (not isinstance(sched, list) or not sched
+                or any(not isinstance(e, list) or len(e) != 2 for e in sched)):
+            raise ScenarioError("task.v_tgt must be a list of [time_s, speed_mps] pairs")
+        try:
+            schedule = cost.check_schedule(sched)
+        except (TypeError, ValueError) as e:
+            raise ScenarioError(f"task.v_tgt: {e}") from None
+        if duration is not None and schedule[-1][0] >= duration:
+            raise ScenarioError(f"task.v_tgt changes at {schedule[-1][0]} s, after the end "
+                                f"of the {duration} s rollout")
     push = None
     if "push" in raw:
         p = raw["push"]
@@ -227,7 +262,7 @@ def from_mapping(raw: dict, duration: float | None = None) -> Scenario:
         push = Push(direction_vector(p.get("direction", "forward")), mag, dur, start, phase,
                     leg, after)
     return Scenario(slope, cross, push, ramp_x, ramp or 0.0, step_x, step_h or 0.0,
-                    0.01 if riser is None else riser)
+                    0.01 if riser is None else riser, schedule)
 
 
 def load(path, duration: float | None = None) -> Scenario:
@@ -350,6 +385,10 @@ def run_scenarios(vecs, cfg, scenarios: list[Scenario], duration: float,
         vecs = np.tile(vecs, (len(scenarios), 1))
     if len(vecs) != len(scenarios):
         raise ScenarioError(f"{len(vecs)} parameter vectors for {len(scenarios)} scenarios")
+    if len({sc.v_schedule for sc in scenarios}) > 1:
+        raise ScenarioError("the scenarios of one batch share their v_tgt schedule (it is "
+                            "part of the compiled cost)")
+    cfg = scenarios[0].sim_config(cfg)
     planes = {(sc.slope, sc.cross_slope) for sc in scenarios}
     terrain = len(planes) > 1 or any(sc.has_terrain for sc in scenarios)
     pushes = any(sc.push is not None for sc in scenarios)

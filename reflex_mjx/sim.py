@@ -147,6 +147,8 @@ def make_env(cfg: SimConfig = SimConfig(), mjcf=model.DEFAULT_MJCF,
         raise ValueError(f"pipeline must be one of {PIPELINES}, got {cfg.pipeline!r}")
     if cfg.fused_stages not in (True, False, "auto"):
         raise ValueError(f"fused_stages must be true, false or 'auto', got {cfg.fused_stages!r}")
+    if cfg.cost.v_schedule:
+        cost.check_schedule(cfg.cost.v_schedule)
     if cfg.stance_leg not in constants.SIDES:
         raise ValueError(f"stance_leg must be 'l' or 'r', got {cfg.stance_leg!r}")
     m = model.load_mj_model(mjcf, dt=cfg.dt)
@@ -190,6 +192,8 @@ class SimState:
         it); zeros: no push. Applied only with ``SimConfig.pushes``.
       terrain: (7,) the walker's ground (:data:`reflex_mjx.contact.TERRAIN_FIELDS`);
         used only with ``SimConfig.terrain``.
+      marks: (max(1, K),) the forward COM position [m] at each of the K times of
+        the cost's v_tgt schedule (``cost.v_schedule``; zeros without one).
     """
 
     data: mjx.Data
@@ -209,6 +213,7 @@ class SimState:
     shaping: Array
     push: Array
     terrain: Array
+    marks: Array
 
 
 # SimState.push, by index
@@ -384,7 +389,13 @@ def init_state(env: Env, pvec: Array, phys: PhysParams, terrain: Array | None = 
         shaping=jnp.zeros(len(cost.SHAPING_TERMS), dtype),
         push=jnp.zeros(len(PUSH_FIELDS), dtype),
         terrain=row,
+        marks=jnp.where(jnp.asarray(_mark_times(cfg), dtype) <= 0.0, com[0], 0.0),
     )
+
+
+def _mark_times(cfg: SimConfig) -> tuple[float, ...]:
+    """The times of the v_tgt schedule [s] (one that never comes without one)."""
+    return tuple(t for t, _ in cfg.cost.v_schedule) or (math.inf,)
 
 
 def _clearance(cfg: SimConfig, p: Array, phys: PhysParams, row: Array) -> Array:
@@ -592,7 +603,11 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
         data=d, muscle=mstate, contact=cstate, reflex=rstate, buf_long=s.buf_long,
         buf_mid=s.buf_mid, buf_short=s.buf_short, steady=sstate, i=s.i + 1, alive=alive,
         fall_time=s.fall_time + dt * alive, energy=s.energy + dt * power * alive,
-        com0=s.com0, h0=s.h0, shaping=s.shaping, push=push, terrain=s.terrain)
+        com0=s.com0, h0=s.h0, shaping=s.shaping, push=push, terrain=s.terrain,
+        marks=s.marks)
+    if cfg.cost.v_schedule:  # the COM when each target speed begins
+        tk = jnp.asarray(_mark_times(cfg), dtype)
+        new = new.replace(marks=jnp.where((t < tk) & (t + dt >= tk), com[0], s.marks))
     if shaping_on:  # the search-shaping integrals (all zero with the paper's cost)
         rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading)
         new = new.replace(shaping=s.shaping + dt * rate * alive)
@@ -683,9 +698,11 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
     d_rep = st.d_last if cfg.steady.report == "last" else st.d_min
     shaping = (cost.shaping_penalty(s.shaping, t_walk, cfg.cost)
                if cost.shaping_enabled(cfg.cost) else None)
+    v_err = (cost.schedule_error(s.marks, com[0], t_walk, cfg.cost.v_schedule)
+             if cfg.cost.v_schedule else None)
     j, terms = cost.total(fell, t_walk, steady_ok, d_rep, v_avg, s.energy, dist,
                           env.spec.total_mass, cfg.cost, displacement=disp,
-                          shaping=shaping)
+                          shaping=shaping, v_err=v_err)
     return {
         "fell": fell,
         "fall_time_s": jnp.where(fell, t_walk, jnp.nan),
@@ -704,6 +721,7 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
         "shaping": terms["shaping"],
         "shaping_means": s.shaping / jnp.maximum(t_walk, 1e-3),
         **(_push_outcomes(s, steady_ok) if cfg.pushes else {}),
+        **({"schedule_speed_error_mps": terms["v_err"]} if cfg.cost.v_schedule else {}),
     }
 
 

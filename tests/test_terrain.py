@@ -177,3 +177,57 @@ def test_terrain_grid_point_alone_equals_the_point_in_the_grid():
         np.testing.assert_array_equal(np.asarray(grid[k])[1], np.asarray(alone[k])[0])
         np.testing.assert_array_equal(np.asarray(grid[k])[0], np.asarray(alone[k])[1])
     assert float(grid["energy_J"][1]) != float(grid["energy_J"][0])
+
+
+# ---------------------------------------------------------------------------
+# the cost's v_tgt schedule (cost.v_schedule, a scenario's [task] v_tgt)
+# ---------------------------------------------------------------------------
+def test_schedule_error_by_segment():
+    from reflex_mjx import cost
+
+    sched = ((0.0, 1.0), (10.0, 2.0))
+    # 10 m in the first 10 s (1 m/s), then 15 m in 10 s (1.5 m/s): errors 0 and 0.5
+    err = cost.schedule_error(jnp.asarray([0.0, 10.0]), jnp.asarray(25.0),
+                              jnp.asarray(20.0), sched)
+    assert float(err) == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="increase"):
+        cost.check_schedule([(0.0, 1.0), (0.0, 1.2)])
+
+
+def test_schedule_marks_and_cost(fast_compile):
+    """Over 0.4 s of the nominal walker, a schedule records the COM when each target
+    begins, and the steady branch's speed error is the schedule's."""
+    from reflex_mjx import cost
+
+    sched = ((0.0, 1.3), (0.2, 1.0))
+    cfg = sim.with_options(LEAN, **{"cost.v_schedule": sched})
+    env = sim.make_env(cfg)
+    phys = sim.default_phys()
+    pv = jnp.asarray(params.default_table().nominal, F32)
+    n = sim.n_steps_for(0.4, cfg.dt)
+
+    def run(p):
+        s = sim.init_state(env, p, phys)
+        s1, rec = sim.advance(env, p, phys, s, n, 1)
+        return s, s1, rec
+
+    s0, s1, rec = jax.jit(run).lower(pv).compile(fast_compile)(pv)
+    com_x = np.asarray(rec.com[:, 0])
+    k = int(round(0.2 / cfg.dt))  # the step whose start time is 0.2 s
+    assert float(s1.marks[0]) == pytest.approx(float(s0.com0[0]), abs=1e-6)
+    assert abs(float(s1.marks[1]) - com_x[k - 1]) < 2e-3  # the COM at 0.2 s
+    out = jax.device_get(jax.jit(lambda s: sim.summarize(env, s, 0.4))(s1))
+    want = cost.schedule_error(s1.marks, out["final_com"][0], out["t_walk"], sched)
+    np.testing.assert_allclose(out["schedule_speed_error_mps"], want, rtol=1e-6)
+
+
+def test_scenario_task_table():
+    sc = scenario.from_mapping({"task": {"v_tgt": [[0.0, 1.3], [10.0, 1.6]]}}, 20.0)
+    assert sc.v_schedule == ((0.0, 1.3), (10.0, 1.6))
+    cfg = sc.sim_config(sim.SimConfig())
+    assert cfg.cost.v_schedule == sc.v_schedule
+    for raw, match in (({"v_tgt": [[0.0, 1.3], [30.0, 1.0]]}, "after the end"),
+                       ({"v_tgt": [[5.0, 1.3], [1.0, 1.0]]}, "increase"),
+                       ({"v_tgt": 1.3}, "pairs"), ({"speed": 1}, "unknown task")):
+        with pytest.raises(scenario.ScenarioError, match=match):
+            scenario.from_mapping({"task": raw}, 20.0)
