@@ -164,6 +164,17 @@ def _number(table: dict, key: str, where: str, positive: bool = False,
     return float(x)
 
 
+def _table(raw: dict, name: str, known: set) -> dict:
+    """The scenario's table ``name`` ({} if absent), with only ``known`` fields."""
+    t = raw.get(name, {})
+    if not isinstance(t, dict):
+        raise ScenarioError(f"[{name}] must be a table")
+    if set(t) - known:
+        raise ScenarioError(f"unknown {name} field(s) {sorted(set(t) - known)} "
+                            f"(known: {sorted(known)})")
+    return t
+
+
 def from_mapping(raw: dict, duration: float | None = None) -> Scenario:
     """A validated :class:`Scenario` from a parsed TOML table; with ``duration``, a
     push that starts after the end of the rollout is refused."""
@@ -171,12 +182,7 @@ def from_mapping(raw: dict, duration: float | None = None) -> Scenario:
     if unknown:
         raise ScenarioError(f"unknown scenario table(s) {sorted(unknown)} (known: "
                             f"{sorted(_TOP)})")
-    terrain = raw.get("terrain", {})
-    if not isinstance(terrain, dict):
-        raise ScenarioError("[terrain] must be a table")
-    if set(terrain) - _TERRAIN:
-        raise ScenarioError(f"unknown terrain field(s) {sorted(set(terrain) - _TERRAIN)} "
-                            f"(known: {sorted(_TERRAIN)})")
+    terrain = _table(raw, "terrain", _TERRAIN)
     slope = _number(terrain, "slope", "terrain") or 0.0
     cross = _number(terrain, "cross_slope", "terrain") or 0.0
     ramp_x = _number(terrain, "ramp_start_m", "terrain")
@@ -204,12 +210,7 @@ def from_mapping(raw: dict, duration: float | None = None) -> Scenario:
     if step_h is not None and abs(step_h) > MAX_STEP_M:
         raise ScenarioError(f"terrain.step_height_m = {step_h} m is higher than a walker "
                             f"can step (|height| <= {MAX_STEP_M} m)")
-    task = raw.get("task", {})
-    if not isinstance(task, dict):
-        raise ScenarioError("[task] must be a table")
-    if set(task) - _TASK:
-        raise ScenarioError(f"unknown task field(s) {sorted(set(task) - _TASK)} "
-                            f"(known: {sorted(_TASK)})")
+    task = _table(raw, "task", _TASK)
     schedule = ()
     if "v_tgt" in task:
         from reflex_mjx import cost
