@@ -231,3 +231,35 @@ def test_scenario_task_table():
                        ({"v_tgt": 1.3}, "pairs"), ({"speed": 1}, "unknown task")):
         with pytest.raises(scenario.ScenarioError, match=match):
             scenario.from_mapping({"task": raw}, 20.0)
+
+
+def test_shipped_scenarios_load():
+    files = sorted((params.ASSETS / "scenarios").glob("*.toml"))
+    assert len(files) >= 4
+    kinds = set()
+    for f in files:
+        sc = scenario.load(f, duration=30.0)
+        kinds |= {"terrain"} if sc.has_terrain else set()
+        kinds |= {"push"} if sc.push is not None else set()
+        kinds |= {"task"} if sc.v_schedule else set()
+    assert kinds == {"terrain", "push", "task"}
+
+
+@pytest.mark.slow  # a 4 s walk onto a step, and the level walk
+def test_cli_simulate_onto_a_step(tmp_path):
+    """`reflex-mjx simulate --scenario` with a step 1 m ahead: the walk is the level
+    walk until the feet reach it and differs after; the summary names the terrain."""
+    import json
+
+    from reflex_mjx import cli
+
+    sc = tmp_path / "step.toml"
+    sc.write_text("[terrain]\nstep_at_m = 1.0\nstep_height_m = -0.02\n")
+    walk = str(params.ASSETS / "params" / "walk_1p3.toml")
+    for name, extra in (("a", ["--scenario", str(sc)]), ("b", [])):
+        assert cli.main(["simulate", "--params", walk, "--duration", "3",
+                         "--out", str(tmp_path / name), *extra]) == 0
+    a = json.loads((tmp_path / "a" / "summary.json").read_text())
+    b = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert a["terrain"]["step_x"] == 1.0 and a["terrain"]["step_h"] == -0.02
+    assert a["distance_m"] != b["distance_m"]

@@ -19,8 +19,7 @@ import time
 from pathlib import Path
 
 GAITS = ["assets/params/walk_1p3.toml", "assets/params/walk_1p0.toml",
-         "assets/params/walk_1p3_tightrope.toml",
-         "experiments/robustness/push_set/walk_1p3_push.toml"]
+         "experiments/robustness/push_set/walk_1p3_push.toml"]  # one model (shanks)
 LEVELS = [-0.10, -0.05, -0.03, -0.02, -0.01, 0.01, 0.02, 0.03, 0.05, 0.10]
 
 

@@ -32,22 +32,29 @@ def switch_states(env, phys, vec, at_s: float, strikes: int):
     pv = jnp.asarray(vec, jnp.float32)
     s = jax.jit(lambda v: sim.init_state(env, v, phys))(pv)
     n_at = sim.n_steps_for(at_s, env.cfg.dt)
-    adv = jax.jit(lambda s, first, n: sim.advance(env, pv, phys, s, n, 1, first),
-                  static_argnums=2)
-    s, _ = adv(s, jnp.int32(0), n_at)
-    look = sim.n_steps_for(1.2 * strikes, env.cfg.dt)
-    _, rec = adv(s, jnp.int32(n_at), look)
-    fz = np.asarray(rec.grf[:, :, 2])
+    s, _ = jax.jit(lambda s: sim.advance(env, pv, phys, s, n_at))(s)
+    look = sim.n_steps_for(0.7 * strikes + 0.5, env.cfg.dt)
+
+    @jax.jit
+    def ahead(s, k):
+        """The look-ahead's vertical GRF, and the state after its first k steps."""
+        def body(c, i):
+            new, out = sim.step(env, pv, phys, c, i)
+            keep = i < n_at + k
+            return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, c), out.grf[:, 2]
+        return jax.lax.scan(body, s, jnp.arange(look, dtype=jnp.int32) + n_at)
+
+    _, fz = ahead(s, jnp.int32(look))
+    fz = np.asarray(fz)
     thr = env.cfg.steady.contact_threshold
+    gap = sim.n_steps_for(0.25, env.cfg.dt)
     states, start = [], 0
     while len(states) < strikes:
         j = transition.first_strike(fz, thr, start)
         if j is None:
             raise SystemExit(f"only {len(states)} heel strikes after {at_s} s")
-        # the switch happens at the strike step: walk up to it
-        st, _ = adv(s, jnp.int32(n_at), j) if j > 0 else (s, None)
-        states.append(st)
-        start = j + 1
+        states.append(ahead(s, jnp.int32(j))[0])  # walked up to the strike step
+        start = j + gap  # the next step's strike, not a flicker of this one's load
     if bool(np.asarray(states[-1].alive) < 0.5):
         raise SystemExit("the first set falls before the switch")
     times = [float(np.asarray(x.data.time)) for x in states]
