@@ -9,6 +9,9 @@ initial conditions.
     python experiments/speeds/transition_search.py --from assets/params/walk_1p3.toml \
         --to assets/params/walk_1p0.toml --v-target 1.0 --at 10 --strikes 3 \
         --after 12 --generations 150 --out results/trans_13_10
+    # the next switch of a chain: 1.3 m/s, a 1.6 m/s set from 10 s, then the search
+    python experiments/speeds/transition_search.py --from assets/params/walk_1p3.toml \
+        10:walk_1p6_from1p3.toml --to assets/params/walk_1p0.toml --v-target 1.0 --at 20
 
 writes the Optimizer's run folder (history.csv, checkpoints, best.toml); check the result
 with experiments/speeds/transition.py (the XLA step, one walker alone).
@@ -20,40 +23,57 @@ import argparse
 import sys
 
 
-def switch_states(env, phys, vec, at_s: float, strikes: int):
-    """The states of the walker of ``vec`` at its first ``strikes`` heel strikes at or
-    after ``at_s`` (the XLA step alone), stacked along a leading axis."""
+def switch_states(env, phys, chain, at_s: float, strikes: int):
+    """The states of a walker at its first ``strikes`` heel strikes at or after
+    ``at_s`` (the XLA step alone), stacked along a leading axis. ``chain``:
+    [(0, vec_0), (t_1, vec_1), ...], the sets it walks before, each taking over at the
+    first heel strike after its time (as :mod:`reflex_mjx.transition`)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
     from reflex_mjx import sim, transition
 
-    pv = jnp.asarray(vec, jnp.float32)
-    s = jax.jit(lambda v: sim.init_state(env, v, phys))(pv)
-    n_at = sim.n_steps_for(at_s, env.cfg.dt)
-    s, _ = jax.jit(lambda s: sim.advance(env, pv, phys, s, n_at))(s)
+    pvs = [jnp.asarray(v, jnp.float32) for _, v in chain]
+    s = jax.jit(lambda v: sim.init_state(env, v, phys))(pvs[0])
     look = sim.n_steps_for(0.7 * strikes + 0.5, env.cfg.dt)
 
     @jax.jit
-    def ahead(s, k):
-        """The look-ahead's vertical GRF, and the state after its first k steps."""
+    def ahead(pv, s, first, k):
+        """``look`` steps from step ``first``: their vertical GRF, and the state after
+        the first k of them."""
         def body(c, i):
             new, out = sim.step(env, pv, phys, c, i)
-            keep = i < n_at + k
+            keep = i < first + k
             return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, c), out.grf[:, 2]
-        return jax.lax.scan(body, s, jnp.arange(look, dtype=jnp.int32) + n_at)
+        return jax.lax.scan(body, s, jnp.arange(look, dtype=jnp.int32) + first)
 
-    _, fz = ahead(s, jnp.int32(look))
-    fz = np.asarray(fz)
+    def walk(pv, s, done, n):
+        while n > 0:
+            k = min(n, look)
+            s = ahead(pv, s, jnp.int32(done), jnp.int32(k))[0]
+            done, n = done + k, n - k
+        return s, done
+
     thr = env.cfg.steady.contact_threshold
     gap = sim.n_steps_for(0.25, env.cfg.dt)
+    done = 0
+    for k, pv in enumerate(pvs):
+        t_next = chain[k + 1][0] if k + 1 < len(chain) else at_s
+        s, done = walk(pv, s, done, sim.n_steps_for(t_next, env.cfg.dt) - done)
+        fz = np.asarray(ahead(pv, s, jnp.int32(done), jnp.int32(look))[1])
+        if k + 1 < len(chain):  # the next set takes over at the first strike
+            j = transition.first_strike(fz, thr, 0)
+            if j is None:
+                raise SystemExit(f"no heel strike after {t_next} s")
+            s = ahead(pv, s, jnp.int32(done), jnp.int32(j))[0]
+            done += j
     states, start = [], 0
     while len(states) < strikes:
         j = transition.first_strike(fz, thr, start)
         if j is None:
             raise SystemExit(f"only {len(states)} heel strikes after {at_s} s")
-        states.append(ahead(s, jnp.int32(j))[0])  # walked up to the strike step
+        states.append(ahead(pvs[-1], s, jnp.int32(done), jnp.int32(j))[0])
         start = j + gap  # the next step's strike, not a flicker of this one's load
     if bool(np.asarray(states[-1].alive) < 0.5):
         raise SystemExit("the first set falls before the switch")
@@ -69,7 +89,9 @@ def switch_states(env, phys, vec, at_s: float, strikes: int):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--from", dest="src", required=True, help="the set before the switch")
+    ap.add_argument("--from", dest="src", nargs="+", required=True, metavar="[T:]FILE",
+                    help="the set(s) walked before the switch: the first from t = 0, each "
+                         "further one T:FILE from the first heel strike after T [s]")
     ap.add_argument("--to", dest="dst", required=True, help="start of the set after it")
     ap.add_argument("--v-target", type=float, required=True)
     ap.add_argument("--at", type=float, default=10.0, help="switch time [s]")
@@ -79,6 +101,9 @@ def main(argv=None):
     ap.add_argument("--popsize", type=int, default=16)
     ap.add_argument("--sigma", type=float, default=0.01)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                    help="search-only cost option, e.g. cost.c1=100 (a stronger pull to "
+                         "the target speed than eq. 6's c_1 = 10)")
     ap.add_argument("--step-kernel", default="auto")
     ap.add_argument("--max-wall-s", type=float, default=None)
     ap.add_argument("--out", required=True)
@@ -86,23 +111,30 @@ def main(argv=None):
     import jax
     import jax.numpy as jnp
 
-    from reflex_mjx import cache, optimize, params, population, sim
+    from reflex_mjx import cache, cli, optimize, params, population, sim
     from reflex_mjx.kernels import select
 
     cache.enable_compilation_cache()
-    opts = params.load_sim_options(args.src)
-    if params.load_sim_options(args.dst) != opts:
+    opts = params.load_sim_options(args.dst)
+    if any(params.load_sim_options(f.split(":", 1)[-1]) != opts for f in args.src):
         raise SystemExit("the two sets were found with other model options")
+    sets = dict(cli._parse_sets(args.set))
     cfg = optimize.OptimizeConfig(
         popsize=args.popsize, generations=args.generations, sigma=args.sigma,
         seed=args.seed, duration=args.after, v_target=(args.v_target, 0.0),
         groups=("sagittal", "lateral"), max_wall_s=args.max_wall_s,
-        sim_options=tuple(opts.items()), step_kernel=args.step_kernel, restart="none")
-    base = sim.with_options(sim.SimConfig(), **opts, **{"cost.v_target": (args.v_target, 0.0)})
+        sim_options=tuple({**opts, **sets}.items()), step_kernel=args.step_kernel, restart="none")
+    base = sim.with_options(sim.SimConfig(), **opts, **sets,
+                            **{"cost.v_target": (args.v_target, 0.0)})
     env = sim.make_env(base)
     phys = sim.default_phys()
-    states, times, i0 = switch_states(env, phys, params.load(args.src), args.at,
-                                      args.strikes)
+    chain = [(0.0, params.load(args.src[0]))]
+    for item in args.src[1:]:
+        t, path = item.split(":", 1)
+        if float(t) <= chain[-1][0] or float(t) >= args.at:
+            raise SystemExit("--from times must increase and come before --at")
+        chain.append((float(t), params.load(path)))
+    states, times, i0 = switch_states(env, phys, chain, args.at, args.strikes)
     print(f"switch states at {', '.join(f'{t:.3f}' for t in times)} s", flush=True)
     r = args.strikes
 
