@@ -162,9 +162,9 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
       (J, terms) with the branch values in ``terms``.
     """
     c_e = cost_of_transport(energy, mass, distance, cfg)
-    dv2 = jnp.sum((v_avg - jnp.asarray(cfg.v_target, v_avg.dtype)) ** 2)
-    nz = dv2 != 0.0  # zero-safe sqrt (finite gradient at v_avg = v_target; NaN stays NaN)
     if v_err is None:
+        dv2 = jnp.sum((v_avg - jnp.asarray(cfg.v_target, v_avg.dtype)) ** 2)
+        nz = dv2 != 0.0  # zero-safe sqrt (finite gradient at v_avg = v_target; NaN stays NaN)
         v_err = jnp.where(nz, jnp.sqrt(jnp.where(nz, dv2, 1.0)), 0.0)
     if cfg.fall_measure == "time":
         walked = t_walk

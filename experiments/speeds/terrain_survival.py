@@ -79,13 +79,11 @@ def main(argv=None):
 
         s = {"level_survives": not level["fell"]}
         for kind, vals in (("ramp", args.ramps), ("step", args.steps)):
-            up = [v for v in sorted(v for v in vals if v > 0) if survived(kind, v)]
-            down = [v for v in sorted((v for v in vals if v < 0), reverse=True)
-                    if survived(kind, v)]
             # the steepest of an unbroken run from the gentlest up (down)
-            s[f"{kind}_up_max"] = _run_end(sorted(v for v in vals if v > 0), up)
-            s[f"{kind}_down_max"] = _run_end(sorted((v for v in vals if v < 0),
-                                                    reverse=True), down)
+            s[f"{kind}_up_max"] = _run_end(sorted(v for v in vals if v > 0),
+                                           lambda v, kind=kind: survived(kind, v))
+            s[f"{kind}_down_max"] = _run_end(sorted((v for v in vals if v < 0), reverse=True),
+                                             lambda v, kind=kind: survived(kind, v))
         summary[p] = s
         print(f"{p:55s} level {'walks' if s['level_survives'] else 'FALLS'}; ramps up to "
               f"{_pct(s['ramp_up_max'])} / down to {_pct(s['ramp_down_max'])}; steps up "
@@ -100,11 +98,11 @@ def main(argv=None):
 
 
 def _run_end(order, ok):
-    """The last value of ``order`` before the first that is not in ``ok`` (None: the
-    first already fails)."""
+    """The last value of ``order`` before the first for which ``ok`` is false (None:
+    the first already fails)."""
     last = None
     for v in order:
-        if v not in ok:
+        if not ok(v):
             break
         last = v
     return last
