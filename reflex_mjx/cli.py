@@ -68,6 +68,21 @@ def _parse_sets(items) -> dict:
     return out
 
 
+def parse_bounds(items) -> tuple:
+    """--bounds NAME=LO:HI items -> ((name, lo, hi), ...)."""
+    out = []
+    for it in items or []:
+        name, sep, rng = it.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        try:
+            if not (sep and sep2):
+                raise ValueError
+            out.append((name.strip(), float(lo), float(hi)))
+        except ValueError:
+            raise UserError(f"--bounds expects NAME=LO:HI, got {it!r}") from None
+    return tuple(out)
+
+
 def _sim_cfg(args):
     """SimConfig from the parameter file's sim_options, then --set (which wins)."""
     from reflex_mjx import params, sim
@@ -231,6 +246,11 @@ def cmd_optimize(args) -> int:
         kw["n_devices"] = args.devices
     if args.set:
         kw["sim_options"] = tuple(_parse_sets(args.set).items())
+    if args.bounds:
+        kw["bounds"] = parse_bounds(args.bounds)
+    for k in ("bounds", "pushes"):
+        if k in kw:
+            kw[k] = tuple(tuple(x) for x in kw[k])
     if "sim_options" in kw:
         kw["sim_options"] = tuple((k, tuple(v) if isinstance(v, list) else v)
                                   for k, v in (kw["sim_options"].items()
@@ -257,6 +277,8 @@ def cmd_optimize(args) -> int:
             "groups": tuple(old["optimize"]["groups"]),
             "sim_options": tuple(tuple(x) for x in old["optimize"].get("sim_options", ())),
             "check_dts": tuple(old["optimize"].get("check_dts", ())),
+            **{k: tuple(tuple(x) for x in old["optimize"].get(k, ()))
+               for k in ("bounds", "pushes")},
             **({"generations": args.generations} if args.generations else {}),
             **({"max_wall_s": args.max_wall_s} if args.max_wall_s else {})})
         start = api.load_params(None)
@@ -425,6 +447,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")
     p.add_argument("--set", action="append", metavar="OPTION=VALUE",
                    help='model/cost option, e.g. cost.fall_measure=\"progress\"')
+    p.add_argument("--bounds", action="append", metavar="NAME=LO:HI",
+                   help="narrow one parameter's search bounds (inside the table's), "
+                        "e.g. S0_SOL=0:0.05; repeatable")
     p.add_argument("--coordinator", help="multi-host: coordinator host:port")
     p.add_argument("--num-processes", type=_pos_int("num-processes"),
                    help="multi-host: number of processes")

@@ -123,6 +123,7 @@ class OptimizeConfig:
     slope: float = 0.0
     pushes: tuple = ()
     push_score: str = "worst"
+    bounds: tuple = ()
 
     def validate(self) -> None:
         if self.popsize < 4:
@@ -169,6 +170,7 @@ class OptimizeConfig:
         if "cost.v_target" in dict(self.sim_options):
             raise ValueError("give the target speed as v_target, not as the "
                              "cost.v_target option")
+        params_lib.with_bounds(params_lib.default_table(), self.bounds)  # checks them
         if self.n_runs > 1 and self.restart != "none":
             raise ValueError("several runs at once (n_runs > 1) need restart='none'")
 
@@ -270,8 +272,13 @@ class Optimizer:
         self.cfg = cfg
         self.log = log
         self.run_dir = Path(run_dir)
-        self.table = params_lib.default_table()
-        self.start = params_lib.validate(start, self.table)
+        self.table = params_lib.with_bounds(params_lib.default_table(), cfg.bounds)
+        start = params_lib.validate(start)
+        self.start = np.clip(start, self.table.lo, self.table.hi)
+        moved = [n for n, a, b in zip(self.table.names, start, self.start, strict=True)
+                 if a != b]
+        if moved:
+            log(f"start moved onto the narrowed bounds: {', '.join(moved)}")
         sim_cfg = sim_cfg or sim.SimConfig()
         sim_cfg = sim.with_options(sim_cfg, dt=cfg.dt,
                                    **{"cost.v_target": tuple(cfg.v_target)},

@@ -147,6 +147,38 @@ def load_table(path: str | os.PathLike = NOMINAL_PATH) -> ParamTable:
     return ParamTable(tuple(specs))
 
 
+def with_bounds(table: ParamTable, bounds) -> ParamTable:
+    """The table with the search bounds of some parameters narrowed.
+
+    Args:
+      table: the parameter table.
+      bounds: ((name, lo, hi), ...) or {name: (lo, hi)} [unit]; each range must
+        lie inside the table's own [lo, hi] (files found with narrowed bounds stay
+        valid under the shipped table) and have lo < hi.
+
+    Returns:
+      A new table; the nominal values are clipped into the new ranges.
+
+    Raises:
+      ParamError: an unknown name, a range outside the table's or an empty one.
+    """
+    items = bounds.items() if isinstance(bounds, Mapping) else (
+        (b[0], tuple(b[1:])) for b in bounds)
+    new = {}
+    for name, rng in items:
+        s = table.specs[table.index(name)]
+        if len(rng) != 2:
+            raise ParamError(f"bounds of {name}: give (lo, hi), got {rng!r}")
+        lo, hi = float(rng[0]), float(rng[1])
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ParamError(f"bounds of {name}: need finite lo < hi, got [{lo:g}, {hi:g}]")
+        if lo < s.lo or hi > s.hi:
+            raise ParamError(f"bounds of {name}: [{lo:g}, {hi:g}] is not inside the "
+                             f"table's [{s.lo:g}, {s.hi:g}]")
+        new[name] = dataclasses.replace(s, lo=lo, hi=hi, value=min(max(s.value, lo), hi))
+    return ParamTable(tuple(new.get(s.name, s) for s in table.specs))
+
+
 _DEFAULT_TABLE: ParamTable | None = None
 
 

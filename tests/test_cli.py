@@ -99,3 +99,13 @@ def test_bench_bad_option(capsys):
     code, err = _run(["bench", "--batch", "1", "--duration", "0.005", "--set",
                       "pipeline=fast"], capsys)
     assert code == 2 and "pipeline" in err[0]
+
+
+@pytest.mark.parametrize("item, needle", [("S0_SOL=0.1", "NAME=LO:HI"),
+                                          ("S0_SOL=a:b", "NAME=LO:HI"),
+                                          ("S0_SOL=0:0.9", "not inside"),
+                                          ("NOPE=0:1", "unknown parameter")])
+def test_optimize_bad_bounds(tmp_path, capsys, item, needle):
+    code, err = _run(["optimize", "--out", str(tmp_path / "r"), "--bounds", item], capsys)
+    assert code == 2 and needle in err[0]
+    assert not (tmp_path / "r").exists()

@@ -116,6 +116,25 @@ def test_robust_optimization_runs(tmp_path):
     assert ck["gen"] == 2 and np.isfinite(ck["best_cost"])
 
 
+def test_narrowed_bounds_map_the_unit_cube_and_move_the_start(tmp_path):
+    table = params.default_table()
+    i = table.index("S0_SOL")
+    start = table.nominal.copy()
+    start[i] = 0.16  # outside the narrowed range: moved onto its upper bound
+    msgs = []
+    opt = optimize.Optimizer(_cfg(bounds=(("S0_SOL", 0.0, 0.05),)), start, tmp_path / "b",
+                             log=msgs.append)
+    assert opt.start[i] == 0.05 and "S0_SOL" in msgs[0]
+    z = np.asarray(opt.z0())
+    assert float(opt.to_full(jnp.ones_like(z))[i]) == pytest.approx(0.05)
+    assert float(opt.to_full(jnp.zeros_like(z))[i]) == 0.0
+    # the other parameters keep the table's bounds
+    j = table.index("S0_TA")
+    assert float(opt.to_full(jnp.ones_like(z))[j]) == pytest.approx(table.hi[j])
+    with pytest.raises(ValueError, match="not inside"):
+        _cfg(bounds=(("S0_SOL", 0.0, 0.9),)).validate()
+
+
 def test_worst_of_keeps_each_individuals_worst_rollout():
     def fake(costs, fell):
         return lambda pop: {"cost": jnp.asarray(costs), "fell": jnp.asarray(fell)}

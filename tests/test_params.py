@@ -212,3 +212,27 @@ def test_sim_options_round_trip(tmp_path, ext):
     bare = tmp_path / f"q{ext}"
     params.save(bare, table.nominal, table)
     assert params.load_sim_options(bare) == {}
+
+
+def test_with_bounds_narrows_only_the_named_parameters(param_table):
+    t = params.with_bounds(param_table, (("S0_SOL", 0.0, 0.05), ("G_TA", 0.5, 2.0)))
+    i, j = t.index("S0_SOL"), t.index("G_TA")
+    assert (t.lo[i], t.hi[i], t.lo[j], t.hi[j]) == (0.0, 0.05, 0.5, 2.0)
+    others = np.ones(len(t), bool)
+    others[[i, j]] = False
+    assert np.array_equal(t.lo[others], param_table.lo[others])
+    assert np.array_equal(t.hi[others], param_table.hi[others])
+    # a nominal value outside the new range is moved onto it; the mapping form works too
+    t2 = params.with_bounds(param_table, {"S0_VAS": (0.1, 0.2)})
+    assert t2.nominal[t2.index("S0_VAS")] == 0.1
+
+
+@pytest.mark.parametrize("bad, msg", [
+    ((("NOPE", 0.0, 1.0),), "unknown parameter"),
+    ((("S0_SOL", 0.0, 0.5),), "not inside"),
+    ((("S0_SOL", 0.05, 0.05),), "lo < hi"),
+    ((("S0_SOL", float("nan"), 0.1),), "lo < hi"),
+])
+def test_with_bounds_errors(param_table, bad, msg):
+    with pytest.raises(params.ParamError, match=msg):
+        params.with_bounds(param_table, bad)

@@ -54,6 +54,9 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                     help="search-only model/cost option, e.g. steady.threshold=0.015 "
                          "(a stricter steady test while searching)")
+    ap.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                    help="narrow a parameter's search bounds (inside the table's), "
+                         "e.g. S0_SOL=0:0.05; repeatable")
     ap.add_argument("--check-dt", type=float, nargs="+", default=(),
                     help="also simulate every individual at these time steps [s]; "
                          "its cost is the worst over all rollouts")
@@ -86,7 +89,7 @@ def main(argv=None):
 
     import time
 
-    from reflex_mjx.cli import _parse_sets
+    from reflex_mjx.cli import _parse_sets, parse_bounds
     pushes = []
     for it in args.push:
         parts = it.split(":")
@@ -110,6 +113,7 @@ def main(argv=None):
                                       step_kernel=args.step_kernel,
                                       v_target=(args.v_target, 0.0), slope=args.slope,
                                       pushes=tuple(pushes), push_score=args.push_score,
+                                      bounds=parse_bounds(args.bounds),
                                       sim_options=(("cost.fall_measure",
                                                     args.fall_measure),
                                                    *extra_options),
