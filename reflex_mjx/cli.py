@@ -124,8 +124,9 @@ def _simulate_and_write(args, report: bool):
     vec = api.load_params(args.params)
     record_every = max(1, int(round(args.record_dt / cfg.dt)))
     phys, push, terrain, scen = None, None, None, getattr(args, "scenario", None)
+    ground = None  # the terrain row to draw (the plane's too); None = level
     if scen:
-        cfg, phys, push, terrain = _scenario_inputs(scen, vec, cfg, args.duration)
+        cfg, phys, push, terrain, ground = _scenario_inputs(scen, vec, cfg, args.duration)
     res = api.simulate(vec, duration=args.duration, cfg=cfg, record_every=record_every,
                        progress=_progress_printer("simulate"), phys=phys, push=push,
                        terrain=terrain)
@@ -138,8 +139,8 @@ def _simulate_and_write(args, report: bool):
         summary["push"] = None if push is None else dict(zip(
             ("f_forward_n", "f_left_n", "f_up_n", "t_start_s", "t_end_s"),
             map(float, push[:5]), strict=True))
-        summary["terrain"] = None if terrain is None else dict(zip(
-            contact.TERRAIN_FIELDS, map(float, terrain), strict=True))
+        summary["terrain"] = dict(zip(contact.TERRAIN_FIELDS, map(float, ground),
+                                      strict=True))
     summary.update(gait.metrics(res.record, cfg))
     plots.write_grf_csv(out / "grf.csv", res.record)
     plots.plot_grf(out / "grf.png", res.record)
@@ -153,7 +154,7 @@ def _simulate_and_write(args, report: bool):
 
         try:
             path = video.write_video(args.video, res.record,
-                                     max_seconds=args.video_seconds)
+                                     max_seconds=args.video_seconds, terrain=ground)
         except video.VideoError as e:
             raise UserError(str(e)) from None
         print(f"video -> {path}", file=sys.stderr)
@@ -162,15 +163,16 @@ def _simulate_and_write(args, report: bool):
 
 def _scenario_inputs(path, vec, cfg, duration):
     """The simulation config (with the scenario's v_tgt schedule), the physical
-    parameters, the push row (:func:`reflex_mjx.scenario.resolve_push`) and the
-    terrain row (None on a plane) of a scenario file."""
+    parameters, the push row (:func:`reflex_mjx.scenario.resolve_push`), the
+    terrain row the walker carries (None on a plane) and the terrain row to draw
+    (the plane's too) of a scenario file."""
     from reflex_mjx import scenario
 
     sc = scenario.load(path, duration)
     phys = sc.phys()
     terrain = sc.terrain_row() if sc.has_terrain else None
     return (sc.sim_config(cfg), phys, scenario.resolve_push(sc, vec, cfg, phys, duration),
-            terrain)
+            terrain, sc.terrain_row())
 
 
 def cmd_perturb(args) -> int:

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 
 import jax.numpy as jnp
+import numpy as np
 
 from reflex_mjx import vec
 from reflex_mjx.types import Array, static_field, struct
@@ -182,7 +183,8 @@ def terrain_row(slope: float = 0.0, cross_slope: float = 0.0, ramp_x: float = FA
     return (slope, cross_slope, ramp_x, ramp_slope, step_x, step_h, step_w)
 
 
-def _terrain_z(x: Array, y: Array, row: Array) -> Array:
+def ground_z(x: Array, y: Array, row: Array) -> Array:
+    """Ground height g(x, y) of the terrain ``row`` (:func:`terrain_surface`) [m]."""
     a, b, xr, sr, xs, hs, ws = (row[k] for k in range(len(TERRAIN_FIELDS)))
     return (a * x + b * y + sr * jnp.maximum(x - xr, 0.0)
             + hs * jnp.clip((x - xs) / ws, 0.0, 1.0))
@@ -194,8 +196,19 @@ def terrain_height(p: Array, row: Array) -> Array:
     ((z - g) / sqrt(1 + slope^2 + cross_slope^2), :func:`height` on that plane),
     for the fall tests of segments far from the ground, which the local normal
     of a step's riser would tilt."""
-    g = _terrain_z(p[..., 0], p[..., 1], row)
+    g = ground_z(p[..., 0], p[..., 1], row)
     return (p[..., 2] - g) / jnp.sqrt(1.0 + row[0] * row[0] + row[1] * row[1])
+
+
+def terrain_profile(row, x0: float, x1: float, y: float = 0.0, n: int = 200):
+    """The ground along the walking line for drawing: (xs, zs) numpy arrays [m]
+    over [x0, x1] at y, with the ramp's and the step's corners among the xs, so
+    that straight segments between them are the exact profile."""
+    row = np.asarray(row, np.float64)
+    corners = [row[2], row[4], row[4] + row[6]]
+    xs = np.unique(np.concatenate([np.linspace(x0, x1, n),
+                                   [c for c in corners if x0 < c < x1]]))
+    return xs, np.asarray(ground_z(xs, np.full_like(xs, y), row), np.float64)
 
 
 def terrain_surface(p: Array, row: Array) -> tuple[Array, Array]:
@@ -208,7 +221,7 @@ def terrain_surface(p: Array, row: Array) -> tuple[Array, Array]:
     each plane piece), and the normal that of the piece under the point."""
     x, y, z = p[..., 0], p[..., 1], p[..., 2]
     a, b, xr, sr, xs, hs, ws = (row[k] for k in range(len(TERRAIN_FIELDS)))
-    g = _terrain_z(x, y, row)
+    g = ground_z(x, y, row)
     gx = (a + jnp.where(x > xr, sr, 0.0)
           + jnp.where((x > xs) & (x < xs + ws), hs / ws, 0.0))
     gy = b + jnp.zeros_like(x)

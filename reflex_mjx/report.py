@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reflex_mjx import constants, gait, human
+from reflex_mjx import constants, contact, gait, human
 
 SIDE_COLORS = ("tab:blue", "tab:red")
 SNAPSHOT_DT = 0.5  # [s]
@@ -182,6 +182,14 @@ def _draw_walker(ax, p: np.ndarray, alpha: float = 1.0) -> None:
                 solid_capstyle="round", solid_joinstyle="round")
 
 
+def _terrain_of(summary: dict):
+    """The terrain row of a summary's ``"terrain"`` entry, or None (level)."""
+    t = summary.get("terrain")
+    if not t:
+        return None
+    return tuple(float(t[k]) for k in contact.TERRAIN_FIELDS)
+
+
 def _label_levels(x: np.ndarray, min_gap: float = 0.35) -> list[int]:
     """Stack levels for labels at x [m] so that close labels do not overlap."""
     levels, last = [0] * len(x), {}
@@ -199,7 +207,9 @@ def plot_snapshots(path, record, m: dict, summary: dict, every: float = SNAPSHOT
     """Snapshot strip: the walker every ``every`` seconds, sagittal view (x-z).
 
     Snapshots are drawn at their true x position; long walks wrap onto several
-    rows of ``ROW_LENGTH`` metres.
+    rows of ``ROW_LENGTH`` metres. The ground is level unless ``summary`` has a
+    ``"terrain"`` row (name -> value of :data:`reflex_mjx.contact.TERRAIN_FIELDS`,
+    as ``simulate --scenario`` writes it), whose profile is drawn.
     """
     plt = _plt()
     r = gait.alive_record(record)
@@ -220,7 +230,10 @@ def plot_snapshots(path, record, m: dict, summary: dict, every: float = SNAPSHOT
     span = min(x1 - x0, ROW_LENGTH)
     row = np.minimum(((xc - x0) // ROW_LENGTH).astype(int), n_rows - 1)
     width = float(np.clip(1.5 * span + 0.8, 7.0, 16.0))
+    terrain = _terrain_of(summary)
     z0 = -0.25
+    if terrain is not None:
+        z0 = min(z0, float(contact.terrain_profile(terrain, x0, x1)[1].min()) - 0.15)
     lab_h = 0.12  # height of one label line [m]
     n_lev = 1 + max(_label_levels(pos[:, 0, 0]), default=0)
     z_top = z1 + lab_h * n_lev
@@ -231,10 +244,15 @@ def plot_snapshots(path, record, m: dict, summary: dict, every: float = SNAPSHOT
         ax = axes[k, 0]
         lo = x0 + k * ROW_LENGTH
         hi = lo + span
-        ax.plot([lo, hi], [0.0, 0.0], color="k", lw=1)
+        if terrain is None:
+            ax.plot([lo, hi], [0.0, 0.0], color="k", lw=1)
+        else:
+            ax.plot(*contact.terrain_profile(terrain, lo, hi), color="k", lw=1)
         for xm in range(math.ceil(lo), math.floor(hi) + 1):
-            ax.plot([xm, xm], [0.0, -0.06], color="k", lw=1)
-            ax.text(xm, -0.08, f"{xm} m", ha="center", va="top", fontsize=7)
+            zm = 0.0 if terrain is None else float(
+                contact.terrain_profile(terrain, xm, xm, n=1)[1][0])
+            ax.plot([xm, xm], [zm, zm - 0.06], color="k", lw=1)
+            ax.text(xm, zm - 0.08, f"{xm} m", ha="center", va="top", fontsize=7)
         sel = [j for j in range(len(idx)) if row[j] == k]
         levels = _label_levels(pos[sel, 0, 0]) if sel else []
         for j, lv in zip(sel, levels, strict=True):

@@ -12,6 +12,7 @@ Formats: ``.gif`` (Pillow, which matplotlib installs) and ``.mp4`` (needs
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -20,6 +21,8 @@ import numpy as np
 FPS = 25
 VIEWS = (("side", 90.0, -8.0), ("front", 180.0, -8.0))  # name, azimuth, elevation [deg]
 CAMERA_DISTANCE = 3.2  # [m]
+TERRAIN_THICK = 0.01  # half thickness of the drawn terrain pieces [m]
+TERRAIN_RGBA = (0.55, 0.6, 0.65, 1.0)
 
 
 class VideoError(ValueError):
@@ -51,14 +54,44 @@ def _headless_gl() -> None:
     os.environ["MUJOCO_GL"] = "egl"
 
 
-def render_frames(qpos: np.ndarray, height: int = 360, width: int = 480) -> np.ndarray:
-    """(n, height, 2 width, 3) uint8 frames: side and front view of each qpos."""
+def _add_terrain(scene, terrain, x0: float, x1: float) -> None:
+    """Append the terrain's pieces over [x0, x1] to a MuJoCo scene as thin boxes
+    (their top faces are the exact profile along the walking line)."""
+    import mujoco
+
+    from reflex_mjx import contact
+
+    xs, zs = contact.terrain_profile(terrain, x0, x1, n=40)
+    for xa, xb, za, zb in zip(xs[:-1], xs[1:], zs[:-1], zs[1:], strict=True):
+        if scene.ngeom >= scene.maxgeom:
+            return
+        th = math.atan2(zb - za, xb - xa)
+        c, s = math.cos(th), math.sin(th)
+        half = 0.5 * math.hypot(xb - xa, zb - za)
+        # local x along the piece, z its outward normal; centre half a thickness below
+        pos = np.array([0.5 * (xa + xb) + s * TERRAIN_THICK, 0.0,
+                        0.5 * (za + zb) - c * TERRAIN_THICK])
+        mat = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_BOX,
+                            np.array([half, 1.5, TERRAIN_THICK]), pos, mat.ravel(),
+                            np.array(TERRAIN_RGBA, np.float32))
+        scene.ngeom += 1
+
+
+def render_frames(qpos: np.ndarray, height: int = 360, width: int = 480,
+                  terrain=None) -> np.ndarray:
+    """(n, height, 2 width, 3) uint8 frames: side and front view of each qpos.
+
+    ``terrain``: a terrain row (:data:`reflex_mjx.contact.TERRAIN_FIELDS`) drawn in
+    place of the model's level floor; None = the floor."""
     _headless_gl()
     import mujoco
 
     from reflex_mjx import model
 
     m = model.load_mj_model()
+    if terrain is not None:
+        m.geom_rgba[m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE, 3] = 0.0
     m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
     m.vis.global_.offheight = max(m.vis.global_.offheight, height)
     d = mujoco.MjData(m)
@@ -80,6 +113,8 @@ def render_frames(qpos: np.ndarray, height: int = 360, width: int = 480) -> np.n
             for j, c in enumerate(cams):
                 c.lookat[:] = look
                 r.update_scene(d, camera=c)
+                if terrain is not None:
+                    _add_terrain(r.scene, terrain, look[0] - 4.0, look[0] + 4.0)
                 out[k, :, j * width:(j + 1) * width] = r.render()
     return out
 
@@ -111,8 +146,9 @@ def write(path, frames: np.ndarray, fps: float = FPS) -> Path:
 
 
 def write_video(path, record, fps: float = FPS, height: int = 360, width: int = 480,
-                max_seconds: float | None = None) -> Path:
-    """Render a recorded walk (alive part; the last ``max_seconds`` when given)."""
+                max_seconds: float | None = None, terrain=None) -> Path:
+    """Render a recorded walk (alive part; the last ``max_seconds`` when given) on
+    the terrain row ``terrain`` (None = the model's level floor)."""
     from reflex_mjx import gait
 
     ext = Path(path).suffix.lower()
@@ -123,4 +159,4 @@ def write_video(path, record, fps: float = FPS, height: int = 360, width: int = 
     idx = frame_indices(t, fps)
     if max_seconds is not None and idx.size:
         idx = idx[t[idx] >= t[idx[-1]] - max_seconds]
-    return write(path, render_frames(r["qpos"][idx], height, width), fps)
+    return write(path, render_frames(r["qpos"][idx], height, width, terrain), fps)

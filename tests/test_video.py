@@ -46,3 +46,20 @@ def test_renders_side_and_front_frames(tmp_path):
 def test_bad_format_is_refused(tmp_path):
     with pytest.raises(video.VideoError, match="format"):
         video.write_video(tmp_path / "walk.avi", _record())
+
+
+def test_terrain_is_drawn_in_place_of_the_floor():
+    from reflex_mjx import contact
+
+    q = _record(1).qpos
+    try:
+        level = video.render_frames(q, height=96, width=128)
+    except Exception as e:  # no OpenGL on this machine
+        pytest.skip(f"no headless OpenGL: {e}")
+    flat = video.render_frames(q, height=96, width=128, terrain=contact.terrain_row())
+    step = video.render_frames(q, height=96, width=128,
+                               terrain=contact.terrain_row(step_x=0.5, step_h=0.25))
+    assert flat.std() > 1.0
+    assert not np.array_equal(flat, level)  # the floor is replaced
+    # a 25 cm step up half a metre ahead shows in the side view
+    assert np.abs(step[:, :, :128].astype(int) - flat[:, :, :128]).sum() > 1000
