@@ -120,7 +120,7 @@ def test_level_terrain_equals_the_plane(steps):
 
 
 def test_ramp_and_step_ahead_change_nothing_at_the_start(steps):
-    (_, f0), (init1, f1) = steps[0][False], steps[0][True]
+    (_, _), (init1, f1) = steps[0][False], steps[0][True]
     pv = steps[1]
     ref = f1(init1(pv, jnp.asarray(contact.terrain_row(), F32)))
     for row in (contact.terrain_row(ramp_x=2.0, ramp_slope=0.1),
