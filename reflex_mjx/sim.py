@@ -695,7 +695,7 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
     steady_ok = (st.steady > 0.5) & ~fell
     span = jnp.maximum(t_walk - st.t_steady_start, 1e-3)
     v_avg = (com[:2] - st.com_steady_start) / span
-    d_rep = st.d_last if cfg.steady.report == "last" else st.d_min
+    d_rep = steady.reported_d(st, cfg.steady)
     shaping = (cost.shaping_penalty(s.shaping, t_walk, cfg.cost)
                if cost.shaping_enabled(cfg.cost) else None)
     v_err = (cost.schedule_error(s.marks, com[0], t_walk, cfg.cost.v_schedule)

@@ -40,7 +40,10 @@ class SteadyOptions:
         was airborne this long [s] (filters contact chatter) [INFERRED].
       contact_threshold: foot load above which the foot touches [N].
       d_missing: d_steady reported before two strikes were compared [m].
-      report: "last" or "min" d_steady for the non-steady cost branch.
+      report: the d_steady of the non-steady cost branch: "last" (SG2013), "min"
+        (the smallest so far) or "streak" (search shaping: the last d_steady plus
+        ``threshold`` for each steady step the final streak lacks of ``n_steps``,
+        so that longer runs of steady steps rank better; :func:`reported_d`).
       frame: "heading" (relative positions in the trunk's heading frame at the
         strike) or "world" (world axes) [INFERRED F.2].
     """
@@ -89,6 +92,22 @@ class SteadyState:
     com_start: Array
     t_steady_start: Array
     com_steady_start: Array
+
+
+REPORTS = ("last", "min", "streak")
+
+
+def reported_d(s: SteadyState, opts: SteadyOptions) -> Array:
+    """The d_steady that the non-steady branch of the cost reports [m]
+    (``opts.report``)."""
+    if opts.report == "last":
+        return s.d_last
+    if opts.report == "min":
+        return s.d_min
+    if opts.report == "streak":
+        missing = opts.n_steps - jnp.minimum(s.streak, opts.n_steps)
+        return s.d_last + opts.threshold * missing.astype(s.d_last.dtype)
+    raise ValueError(f"steady.report must be one of {REPORTS}, got {opts.report!r}")
 
 
 def init(contact: Array, n_edges: int, opts: SteadyOptions, dtype=jnp.float32) -> SteadyState:

@@ -155,3 +155,22 @@ def test_periodic_gait_walking_off_axis(frame, steady_expected):
     assert float(s.steady) == steady_expected
     if frame == "world":
         assert float(s.d_min) > opts.threshold
+
+
+def test_reported_d_of_the_non_steady_branch():
+    s = steady.init(jnp.array([0.0, 1.0]), N_EDGES, steady.SteadyOptions())
+    s = s.replace(d_last=jnp.float32(0.01), d_min=jnp.float32(0.004),
+                  streak=jnp.int32(2))
+    rep = {r: float(steady.reported_d(s, steady.SteadyOptions(report=r)))
+           for r in steady.REPORTS}
+    assert rep["last"] == pytest.approx(0.01) and rep["min"] == pytest.approx(0.004)
+    # 4 steady steps short of 6: + 4 x 3 cm
+    assert rep["streak"] == pytest.approx(0.01 + 4 * 0.03)
+    # a longer streak ranks better at the same last d; a full streak adds nothing
+    longer = float(steady.reported_d(s.replace(streak=jnp.int32(5)),
+                                     steady.SteadyOptions(report="streak")))
+    full = float(steady.reported_d(s.replace(streak=jnp.int32(9)),
+                                   steady.SteadyOptions(report="streak")))
+    assert longer < rep["streak"] and full == pytest.approx(0.01)
+    with pytest.raises(ValueError, match="steady.report"):
+        steady.reported_d(s, steady.SteadyOptions(report="mean"))
