@@ -21,8 +21,10 @@ import sys
 PRESETS = {
     "paper": (),
     "human": ("contact.legs=shanks", "cost.w_width=100", "cost.w_grf=100",
-              "cost.w_stop=0.2", "cost.shaping_branches=steady"),
+              "cost.w_stop=0.2", "cost.shaping_branches=steady", "steady.report=streak"),
 }
+# "human" before 2026-12-18 (how the shipped gait was found) = human with
+# --set steady.report=last
 # the human preset shapes steady walkers only, so its 20 s stage runs longer
 PRESET_STAGES = {"paper": "4:150,10:150,20:100", "human": "4:150,10:150,20:300"}
 
