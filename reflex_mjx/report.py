@@ -244,13 +244,11 @@ def plot_snapshots(path, record, m: dict, summary: dict, every: float = SNAPSHOT
         ax = axes[k, 0]
         lo = x0 + k * ROW_LENGTH
         hi = lo + span
-        if terrain is None:
-            ax.plot([lo, hi], [0.0, 0.0], color="k", lw=1)
-        else:
-            ax.plot(*contact.terrain_profile(terrain, lo, hi), color="k", lw=1)
+        gx, gz = (([lo, hi], [0.0, 0.0]) if terrain is None else
+                  contact.terrain_profile(terrain, lo, hi))
+        ax.plot(gx, gz, color="k", lw=1)
         for xm in range(math.ceil(lo), math.floor(hi) + 1):
-            zm = 0.0 if terrain is None else float(
-                contact.terrain_profile(terrain, xm, xm, n=1)[1][0])
+            zm = float(np.interp(xm, gx, gz))  # exact: the profile is piecewise linear
             ax.plot([xm, xm], [zm, zm - 0.06], color="k", lw=1)
             ax.text(xm, zm - 0.08, f"{xm} m", ha="center", va="top", fontsize=7)
         sel = [j for j in range(len(idx)) if row[j] == k]

@@ -23,6 +23,7 @@ VIEWS = (("side", 90.0, -8.0), ("front", 180.0, -8.0))  # name, azimuth, elevati
 CAMERA_DISTANCE = 3.2  # [m]
 TERRAIN_THICK = 0.01  # half thickness of the drawn terrain pieces [m]
 TERRAIN_RGBA = (0.55, 0.6, 0.65, 1.0)
+TERRAIN_VIEW = 4.0  # terrain drawn this far before and behind the trunk [m]
 
 
 class VideoError(ValueError):
@@ -54,15 +55,16 @@ def _headless_gl() -> None:
     os.environ["MUJOCO_GL"] = "egl"
 
 
-def _add_terrain(scene, terrain, x0: float, x1: float) -> None:
-    """Append the terrain's pieces over [x0, x1] to a MuJoCo scene as thin boxes
-    (their top faces are the exact profile along the walking line)."""
+def _add_terrain(scene, profile, x0: float, x1: float) -> None:
+    """Append the pieces of a terrain ``profile`` ((xs, zs), the exact profile along
+    the walking line) that reach into [x0, x1] to a MuJoCo scene as thin boxes
+    whose top faces are the profile."""
     import mujoco
 
-    from reflex_mjx import contact
-
-    xs, zs = contact.terrain_profile(terrain, x0, x1, n=40)
+    xs, zs = profile
     for xa, xb, za, zb in zip(xs[:-1], xs[1:], zs[:-1], zs[1:], strict=True):
+        if xb < x0 or xa > x1:
+            continue
         if scene.ngeom >= scene.maxgeom:
             return
         th = math.atan2(zb - za, xb - xa)
@@ -90,8 +92,16 @@ def render_frames(qpos: np.ndarray, height: int = 360, width: int = 480,
     from reflex_mjx import model
 
     m = model.load_mj_model()
-    if terrain is not None:
+    q = np.asarray(qpos, float).reshape(-1, m.nq)
+    profile = None
+    if terrain is not None and q.shape[0]:
+        from reflex_mjx import contact
+
         m.geom_rgba[m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE, 3] = 0.0
+        # the profile under the whole walk at once (0.2 m pieces between corners)
+        x0, x1 = float(q[:, 0].min()) - TERRAIN_VIEW, float(q[:, 0].max()) + TERRAIN_VIEW
+        profile = contact.terrain_profile(terrain, x0, x1,
+                                          n=max(2, math.ceil((x1 - x0) / 0.2) + 1))
     m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
     m.vis.global_.offheight = max(m.vis.global_.offheight, height)
     d = mujoco.MjData(m)
@@ -102,7 +112,6 @@ def render_frames(qpos: np.ndarray, height: int = 360, width: int = 480,
         c.type = mujoco.mjtCamera.mjCAMERA_FREE
         c.azimuth, c.elevation, c.distance = az, el, CAMERA_DISTANCE
         cams.append(c)
-    q = np.asarray(qpos, float).reshape(-1, m.nq)
     out = np.empty((q.shape[0], height, width * len(cams), 3), np.uint8)
     with mujoco.Renderer(m, height, width) as r:
         for k in range(q.shape[0]):
@@ -113,8 +122,9 @@ def render_frames(qpos: np.ndarray, height: int = 360, width: int = 480,
             for j, c in enumerate(cams):
                 c.lookat[:] = look
                 r.update_scene(d, camera=c)
-                if terrain is not None:
-                    _add_terrain(r.scene, terrain, look[0] - 4.0, look[0] + 4.0)
+                if profile is not None:
+                    _add_terrain(r.scene, profile, look[0] - TERRAIN_VIEW,
+                                 look[0] + TERRAIN_VIEW)
                 out[k, :, j * width:(j + 1) * width] = r.render()
     return out
 
