@@ -51,6 +51,23 @@ def first_strike(fz: np.ndarray, threshold: float, start: int) -> int | None:
     return None if len(idx) == 0 else int(start + idx[0])
 
 
+def ramp_schedule(schedule, k: int, every: float) -> list:
+    """The schedule [(t, vec), ...] with every switch after the first spread over k
+    sets, due at t, t + every, ..., t + (k - 1) every: set j of k (j = 1..k) is
+    old + (j / k) (new - old), so the last is the new set itself. k = 1 returns the
+    schedule unchanged. A ramp must end before the next switch's time."""
+    if k < 1 or (k > 1 and every <= 0.0):
+        raise ValueError(f"a ramp needs k >= 1 sets and a spacing > 0, got {k}, {every}")
+    out = [schedule[0]]
+    for j_sw, ((_, old), (t, new)) in enumerate(zip(schedule[:-1], schedule[1:])):
+        end = t + (k - 1) * every
+        if j_sw + 2 < len(schedule) and end >= float(schedule[j_sw + 2][0]):
+            raise ValueError(f"the ramp from t = {t} s runs into the next switch")
+        old, new = np.asarray(old), np.asarray(new)
+        out += [(t + (j - 1) * every, old + (j / k) * (new - old)) for j in range(1, k + 1)]
+    return out
+
+
 def simulate_schedule(schedule, duration: float, cfg: sim.SimConfig | None = None,
                       phys: sim.PhysParams | None = None, segment_s: float = 2.0,
                       record_dt: float = 0.01) -> dict:
@@ -60,7 +77,9 @@ def simulate_schedule(schedule, duration: float, cfg: sim.SimConfig | None = Non
       schedule: [(t_0 = 0, vec_0), (t_1, vec_1), ...]; vec_k takes over at the first
         heel strike at or after t_k [s].
       duration: simulated time [s]. cfg, phys: as in ``api.simulate``.
-      segment_s: length of the walked segments [s]. record_dt: record interval [s].
+      segment_s: length of the walked segments [s]; a segment holds at most one
+        switch, so schedule times closer than this fall on later segments' strikes.
+        record_dt: record interval [s].
 
     Returns:
       dict: t, com (n, 3), qvel_x (n,), alive (n,) of the record; switches (the step
@@ -125,4 +144,4 @@ def simulate_schedule(schedule, duration: float, cfg: sim.SimConfig | None = Non
                              for k, side in enumerate(("left", "right"))}}
 
 
-__all__ = ["first_strike", "simulate_schedule"]
+__all__ = ["first_strike", "ramp_schedule", "simulate_schedule"]

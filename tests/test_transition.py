@@ -37,3 +37,23 @@ def test_switching_to_the_same_set_walks_like_no_switch():
     (ts,) = r["switch_times_s"]
     strikes = r["heel_strikes"]["left"] + r["heel_strikes"]["right"]
     assert ts >= 0.6 and min(abs(ts - h) for h in strikes) <= 0.011
+
+
+def test_ramp_schedule_blends_each_switch_linearly():
+    a, b, c = np.zeros(3), np.ones(3), np.full(3, 3.0)
+    out = transition.ramp_schedule([(0.0, a), (10.0, b), (20.0, c)], 4, 0.5)
+    assert [t for t, _ in out] == [0.0, 10.0, 10.5, 11.0, 11.5, 20.0, 20.5, 21.0, 21.5]
+    np.testing.assert_allclose(out[1][1], 0.25 * b)
+    np.testing.assert_allclose(out[4][1], b)  # the ramp ends on the new set itself
+    np.testing.assert_allclose(out[5][1], b + 0.25 * (c - b))
+    np.testing.assert_allclose(out[-1][1], c)
+    same = transition.ramp_schedule([(0.0, a), (10.0, b)], 1, 0.0)
+    assert len(same) == 2 and same[1][0] == 10.0
+
+
+@pytest.mark.parametrize("k, every, match", [(0, 0.5, "k >= 1"), (3, 0.0, "spacing"),
+                                             (30, 0.5, "runs into the next switch")])
+def test_bad_ramps_are_refused(k, every, match):
+    sched = [(0.0, np.zeros(2)), (10.0, np.ones(2)), (20.0, np.zeros(2))]
+    with pytest.raises(ValueError, match=match):
+        transition.ramp_schedule(sched, k, every)

@@ -8,6 +8,9 @@ stride-averaged speed and the targets).
     python experiments/speeds/transition.py --out experiments/speeds/transition \\
         --schedule 0:assets/params/walk_1p3.toml:1.3 10:assets/params/walk_1p6.toml:1.6 \\
                    20:assets/params/walk_1p0.toml:1.0 --duration 30
+
+``--ramp K:EVERY`` blends each switch over K sets (linear in the parameter vector), each
+taking over at the first heel strike after its time, EVERY seconds apart.
 """
 
 from __future__ import annotations
@@ -27,7 +30,20 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--dt", type=float, default=0.0005)
     ap.add_argument("--out", default="results/transition")
+    ap.add_argument("--ramp", default=None, metavar="K:EVERY",
+                    help="blend each switch over K heel-strike switches EVERY seconds apart: "
+                         "set k of K is old + k/K (new - old), the last the new set itself "
+                         "(default: one switch)")
     args = ap.parse_args(argv)
+    ramp_k, ramp_every = 1, 0.0
+    if args.ramp is not None:
+        try:
+            k_txt, e_txt = args.ramp.split(":")
+            ramp_k, ramp_every = int(k_txt), float(e_txt)
+        except ValueError:
+            ap.error(f"--ramp expects K:EVERY, got {args.ramp!r}")
+        if ramp_k < 1 or ramp_every <= 0.0:
+            ap.error(f"--ramp needs K >= 1 and EVERY > 0, got {args.ramp!r}")
     from reflex_mjx import cache, params, sim, transition
 
     cache.enable_compilation_cache()
@@ -44,11 +60,20 @@ def main(argv=None):
         if params.load_sim_options(path) != opts:
             ap.error(f"{path} was found under other model options than {entries[0][1]}")
     cfg = sim.with_options(sim.SimConfig(), dt=args.dt, **opts)
-    sched = [(t, params.load(p)) for t, p, _ in entries]
-    r = transition.simulate_schedule(sched, args.duration, cfg)
+    try:
+        sched = transition.ramp_schedule([(t, params.load(p)) for t, p, _ in entries],
+                                         ramp_k, ramp_every)
+    except ValueError as e:
+        ap.error(str(e))
+    if sched[-1][0] >= args.duration:
+        ap.error(f"the last ramp set is due at {sched[-1][0]} s, after the walk's end")
+    # one switch per walked segment: a ramp's segments are no longer than its spacing
+    r = transition.simulate_schedule(sched, args.duration, cfg,
+                                     segment_s=min(2.0, ramp_every) if ramp_k > 1 else 2.0)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = {"schedule": [{"t_s": t, "params": p, "v_target": v} for t, p, v in entries],
+           "ramp": None if args.ramp is None else {"sets": ramp_k, "every_s": ramp_every},
            "switch_times_s": r["switch_times_s"], "fell": r["fell"],
            "fall_time_s": r["fall_time_s"], "segment_speeds_mps": r["segment_speeds_mps"],
            "dt": args.dt, "duration_s": args.duration}
