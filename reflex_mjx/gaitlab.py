@@ -180,6 +180,18 @@ def stop_fractions(qpos: np.ndarray, window: np.ndarray) -> dict:
     return {j: _fl(beyond[..., k].mean()) for k, j in enumerate(constants.LEG_JOINTS)}
 
 
+def human_knee_stop_fraction(n: int = 1001) -> float:
+    """Part of the human gait cycle (Fukuchi 2018 mean curve, 1.2 m/s) whose knee
+    flexion lies beyond the model's knee over-extension stop (spec D.4: phi_up =
+    175 deg, i.e. less than 5 deg of flexion): the human value of
+    ``knee_stop_fraction`` measured with the model's own threshold."""
+    from reflex_mjx import human
+
+    k = constants.LEG_JOINTS.index("knee")
+    flex_at_stop = math.pi - float(np.asarray(joints.default_limit_params().hi)[k])
+    return float(np.mean(human.cycle_angles(n)["knee_flexion"] < flex_at_stop))
+
+
 def angle_ranges(curves: np.ndarray) -> dict:
     """{angle: [min, max]} of mean gait-cycle angle curves (n, 4) [rad]."""
     return {a: [_fl(np.nanmin(curves[:, k])), _fl(np.nanmax(curves[:, k]))]

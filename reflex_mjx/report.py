@@ -407,7 +407,8 @@ TABLE = (
      ("ankle_dorsiflexion_peak",)),
     ("ankle plantarflexion peak", "ankle_plantarflexion_peak", _DEG, 1, "deg",
      ("ankle_plantarflexion_peak",)),
-    ("knee in its hyperextension stop", "knee_stop_fraction", 100.0, 1, "% of time", ()),
+    ("knee in its hyperextension stop", "knee_stop_fraction", 100.0, 1, "% of time",
+     ("knee_stop_fraction",)),
     ("cost of transport, steady strides (muscle)", "cot_steady_J_per_kg_m", 1.0, 2,
      "J/(kg m)", ("net_cost_of_transport",)),
     ("cost of transport + 1.2 W/kg basal", "cot_gross_J_per_kg_m", 1.0, 2, "J/(kg m)",
@@ -451,6 +452,18 @@ def within_2sd(value: float | None, row: dict, scale: float = 1.0) -> str:
     return ""
 
 
+def knee_stop_row() -> dict:
+    """A derived normative row: how much of the human gait cycle the model's knee
+    stop would count as 'in the stop' (:func:`gaitlab.human_knee_stop_fraction`)."""
+    from reflex_mjx import gaitlab
+
+    return {"quantity": "knee_stop_fraction",
+            "value": f"{100.0 * gaitlab.human_knee_stop_fraction():.0f}", "spread": "",
+            "unit": "% of time", "timing_pct_gait_cycle": "",
+            "condition": "mean knee flexion below the model's stop (5 deg), 1.2 m/s",
+            "source": "derived from Fukuchi et al. 2018", "evidence": "derived"}
+
+
 def metrics_markdown(m: dict, summary: dict, normative: list[dict]) -> str:
     """Markdown table of model metrics next to human normative values."""
     lines = ["# Gait metrics: model vs. human", ""]
@@ -481,6 +494,7 @@ def metrics_markdown(m: dict, summary: dict, normative: list[dict]) -> str:
         "source (evidence) |",
         "|---|---|---|---|---|---|---|"]
     ext = angle_extremes(m)
+    normative = [*normative, knee_stop_row()]
     for label, key, scale, nd, unit, quantities in TABLE:
         val = ext[key] if key in ext else m.get(key, summary.get(key))
         model = _fmt(val, scale, nd)

@@ -96,6 +96,23 @@ def test_clinical_angles_and_stop_fractions():
     assert st["hip_abd"] == 0.0 and st["ankle"] == 0.0
 
 
+def test_human_knee_stop_fraction_uses_the_models_threshold():
+    """The human mean knee curve, put into both model knees, is 'in the stop' as often
+    as human_knee_stop_fraction says (the same 5 deg threshold), and a knee flexed by
+    more than 5 deg throughout would never be."""
+    from reflex_mjx import human
+
+    n = 1001
+    flex = human.cycle_angles(n)["knee_flexion"]
+    q = np.zeros((n, constants.NQ))
+    for leg in (0, 4):
+        q[:, constants.QPOS_HINGE0 + constants.KNEE + leg] = flex
+    frac = gaitlab.human_knee_stop_fraction(n)
+    assert gaitlab.stop_fractions(q, np.ones(n, bool))["knee"] == pytest.approx(frac)
+    assert 0.2 < frac < 0.4  # measured 0.30: the human knee is within 5 deg of straight
+    assert float(np.mean(flex < np.radians(5.0))) == pytest.approx(frac)
+
+
 def test_energy_by_muscle_and_gross_cot():
     t = np.linspace(0.0, 10.0, 1001)
     parts = np.zeros((t.size, 2, 9, 4))
