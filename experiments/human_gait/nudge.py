@@ -1,0 +1,160 @@
+"""Nudge a steady gait towards a speed: random small moves, kept only if steady at every dt.
+
+Each round draws N moves around the current best in the unit cube (sigma of the
+parameter range, optionally only over named parameters), evaluates every move at
+every --dt in one batched call per dt (C step kernel where a compiler is found),
+and keeps the move closest to --v-target among those that do not fall and pass the
+paper's steady test at every dt, if it is closer than the current best by
+--min-gain. With --screen K the moves are first walked at the first --dt only, and
+the K steady ones closest to the target (a batch of K, padded) at the others.
+With --method cma a round is one CMA-ES generation (evosax) over the moved
+parameters instead, ranked by the same rule: steady at every dt by the speed error,
+then those steady at the first dt only, then the rest by their final streak of
+steady steps at the first dt, fallen walkers last by how long they walked. Writes the best so far after every round (nothing is lost on an
+interrupt) and one JSON line per round.
+
+    python experiments/human_gait/nudge.py experiments/human_gait/robust_hs10_dt_g97.toml \
+        --out /tmp/nudge --v-target 1.3 --sigma 0.01 --n 64 --rounds 20
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("params")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--v-target", type=float, default=1.3)
+    ap.add_argument("--sigma", type=float, default=0.01, help="step, fraction of each range")
+    ap.add_argument("--n", type=int, default=64, help="moves per round")
+    ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--dt", type=float, nargs="+", default=[0.0005, 0.00025])
+    ap.add_argument("--only", nargs="*", default=None, help="move only these parameters")
+    ap.add_argument("--cot-max", type=float, default=None,
+                    help="refuse moves whose CoT exceeds this [J/(kg m)] at any dt")
+    ap.add_argument("--min-gain", type=float, default=0.002, help="[m/s]")
+    ap.add_argument("--screen", type=int, default=0,
+                    help="walk only the K best steady moves of the first dt at the others")
+    ap.add_argument("--method", choices=("nudge", "cma"), default="nudge")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=20.0)
+    args = ap.parse_args(argv)
+    if args.sigma <= 0 or args.n < 1 or args.rounds < 1:
+        ap.error("--sigma, --n and --rounds must be positive")
+
+    from reflex_mjx import api, params, sim
+
+    table = params.default_table()
+    opts = params.load_sim_options(args.params)
+    cfgs = [sim.with_options(sim.SimConfig(), dt=dt, **opts) for dt in args.dt]
+    mask = np.ones(len(table.names))
+    if args.only:
+        unknown = [n for n in args.only if n not in table.names]
+        if unknown:
+            ap.error(f"unknown parameters: {unknown}")
+        mask = np.array([n in args.only for n in table.names], float)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(args.seed)
+
+    def evaluate(vecs, cfg_list=cfgs):
+        res = [api.simulate_batch(np.stack(vecs), args.duration, c) for c in cfg_list]
+        ok = np.ones(len(vecs), bool)
+        for r in res:
+            ok &= ~np.asarray(r["fell"], bool) & np.asarray(r["steady"], bool)
+            if args.cot_max is not None:
+                ok &= np.asarray(r["cot"]) <= args.cot_max
+        v = np.stack([np.asarray(r["v_avg"]).reshape(len(vecs), -1)[:, 0] for r in res])
+        cot = np.stack([np.asarray(r["cot"]) for r in res])
+        evaluate.first = {k: np.asarray(res[0][k], float) for k in ("fell", "n_steady_steps",
+                                                                     "t_walk")}
+        return ok, v, cot
+
+    best = params.load(args.params)
+    ok, v, cot = evaluate([best])
+    if not ok[0]:
+        print("warning: the start is not steady at every dt", flush=True)
+    best_err = float(np.max(np.abs(v[:, 0] - args.v_target)))
+    print(f"start: v {v[:, 0].round(3)} cot {cot[:, 0].round(2)} err {best_err:.3f}", flush=True)
+    log = open(out / "rounds.jsonl", "a")
+    z_start = np.asarray(params.to_unit(best, table), np.float32)
+    free = np.flatnonzero(mask)
+    if args.method == "cma":
+        import jax
+        import jax.numpy as jnp
+        from evosax.algorithms import CMA_ES
+
+        es = CMA_ES(population_size=args.n, solution=jnp.zeros(len(free), jnp.float32))
+        es_params = es.default_params.replace(std_init=args.sigma)
+        key = jax.random.key(args.seed)
+        state = es.init(key, jnp.asarray(z_start[free]), es_params)
+    for rnd in range(args.rounds):
+        t0 = time.time()
+        if args.method == "cma":
+            key, k_ask = jax.random.split(key)
+            pop, state = es.ask(k_ask, state, es_params)
+            zs = np.repeat(z_start[None], args.n, axis=0)
+            zs[:, free] = np.clip(np.asarray(pop), 0.0, 1.0)
+            vecs = [np.asarray(params.from_unit(z, table)) for z in zs]
+        else:
+            z0 = params.to_unit(best, table)
+            moves = rng.standard_normal((args.n, len(z0))) * args.sigma * mask
+            vecs = [np.asarray(params.from_unit(z0 + m, table)) for m in moves]
+        if args.screen and len(cfgs) > 1:
+            ok, v, cot = evaluate(vecs, cfgs[:1])
+            ok1, first = ok.copy(), evaluate.first
+            e1 = np.where(ok, np.abs(v[0] - args.v_target), np.inf)
+            pick = np.argsort(e1)[:args.screen]
+            pick = pick[np.isfinite(e1[pick])]
+            v = np.concatenate([v, np.full((len(cfgs) - 1, len(vecs)), np.nan)])
+            cot = np.concatenate([cot, np.full((len(cfgs) - 1, len(vecs)), np.nan)])
+            if len(pick):
+                padded = list(pick) + [pick[0]] * (args.screen - len(pick))
+                ok2, v2, c2 = evaluate([vecs[j] for j in padded], cfgs[1:])
+                ok2, v2, c2 = ok2[:len(pick)], v2[:, :len(pick)], c2[:, :len(pick)]
+                v[1:, pick], cot[1:, pick] = v2, c2
+                keep = np.zeros(len(vecs), bool)
+                keep[pick] = ok2
+                ok &= keep
+            else:
+                ok[:] = False
+        else:
+            ok, v, cot = evaluate(vecs)
+            ok1, first = ok, evaluate.first
+        err = np.max(np.abs(v - args.v_target), axis=0)
+        if args.method == "cma":
+            e_first = np.nan_to_num(np.abs(v[0] - args.v_target), nan=1.0)
+            unsteady = 3.0 - np.minimum(first["n_steady_steps"], 6.0) / 6.0
+            fallen = 4.0 + 1.0 - first["t_walk"] / args.duration
+            fit = np.where(ok, np.nan_to_num(err, nan=1.0),
+                           np.where(ok1, 1.0 + np.minimum(e_first, 1.0),
+                                    np.where(first["fell"] > 0, fallen, unsteady)))
+            key, k_tell = jax.random.split(key)
+            state, _ = es.tell(k_tell, pop, jnp.asarray(fit, jnp.float32), state, es_params)
+        err = np.where(ok, err, np.inf)
+        i = int(np.argmin(err))
+        took = bool(err[i] < best_err - args.min_gain)
+        if took:
+            best, best_err = vecs[i], float(err[i])
+            params.save(out / "best.toml", best, table, sim_options=opts,
+                        header=f"nudge.py from {args.params}, round {rnd}, "
+                               f"v {v[:, i].round(4).tolist()} at dt {args.dt}")
+        row = {"round": rnd, "n_ok": int(ok.sum()), "took": took, "best_err": best_err,
+               "v": v[:, i].tolist(), "cot": cot[:, i].tolist(), "wall_s": time.time() - t0}
+        log.write(json.dumps(row) + "\n")
+        log.flush()
+        print(f"round {rnd}: {ok.sum()}/{args.n} steady at every dt; "
+              f"{'took' if took else 'kept'} v {np.round(v[:, i], 3)} "
+              f"cot {np.round(cot[:, i], 2)}; best err {best_err:.3f} "
+              f"({time.time() - t0:.0f} s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
