@@ -5,9 +5,10 @@ heel strike after its time, reflex_mjx.transition) and writes transition.json (s
 times, per-segment speeds, fall) and transition.png (the COM speed trace, its
 stride-averaged speed and the targets).
 
-    python experiments/speeds/transition.py --out experiments/speeds/transition \\
-        --schedule 0:assets/params/walk_1p3.toml:1.3 10:assets/params/walk_1p6.toml:1.6 \\
-                   20:assets/params/walk_1p0.toml:1.0 --duration 30
+    python experiments/speeds/transition.py --out results/transition \\
+        --schedule 0:assets/params/walk_1p3.toml:1.3 \\
+                   10:experiments/speeds/transition_sets/walk_1p0_from1p3.toml:1.0 \\
+                   20:assets/params/walk_1p3.toml:1.3 --duration 30
 
 ``--ramp K:EVERY`` blends each switch over K sets (linear in the parameter vector), each
 taking over at the first heel strike after its time, EVERY seconds apart.
@@ -101,6 +102,8 @@ def main(argv=None):
     ax.set_ylabel("forward speed [m/s]")
     ax.set_ylim(0.4, 2.2)
     ax.set_title("speed transitions by switching parameter sets at heel strikes"
+                 + (f", each in a ramp of {ramp_k} sets {ramp_every:g} s apart"
+                    if ramp_k > 1 else "")
                  + (f" (fell at {r['fall_time_s']:.1f} s)" if r["fell"] else ""))
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
