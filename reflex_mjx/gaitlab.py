@@ -187,9 +187,11 @@ def human_knee_stop_fraction(n: int = 1001) -> float:
     ``knee_stop_fraction`` measured with the model's own threshold."""
     from reflex_mjx import human
 
-    k = constants.LEG_JOINTS.index("knee")
-    flex_at_stop = math.pi - float(np.asarray(joints.default_limit_params().hi)[k])
-    return float(np.mean(human.cycle_angles(n)["knee_flexion"] < flex_at_stop))
+    q = np.zeros((n, constants.NQ))
+    for leg in range(2):  # the human curve in both model knees, the rule of stop_fractions
+        q[:, constants.QPOS_HINGE0 + 4 * leg + constants.KNEE] = \
+            human.cycle_angles(n)["knee_flexion"]
+    return stop_fractions(q, np.ones(n, bool))["knee"]
 
 
 def angle_ranges(curves: np.ndarray) -> dict:

@@ -10,8 +10,9 @@ the K steady ones closest to the target (a batch of K, padded) at the others.
 With --method cma a round is one CMA-ES generation (evosax) over the moved
 parameters instead, ranked by the same rule: steady at every dt by the speed error,
 then those steady at the first dt only, then the rest by their final streak of
-steady steps at the first dt, fallen walkers last by how long they walked. Writes the best so far after every round (nothing is lost on an
-interrupt) and one JSON line per round.
+steady steps at the first dt, fallen walkers last by how long they walked. Writes
+the best so far after every round (nothing is lost on an interrupt) and one JSON
+line per round.
 
     python experiments/human_gait/nudge.py experiments/human_gait/robust_hs10_dt_g97.toml \
         --out /tmp/nudge --v-target 1.3 --sigma 0.01 --n 64 --rounds 20
@@ -72,12 +73,11 @@ def main(argv=None):
                 ok &= np.asarray(r["cot"]) <= args.cot_max
         v = np.stack([np.asarray(r["v_avg"]).reshape(len(vecs), -1)[:, 0] for r in res])
         cot = np.stack([np.asarray(r["cot"]) for r in res])
-        evaluate.first = {k: np.asarray(res[0][k], float) for k in ("fell", "n_steady_steps",
-                                                                     "t_walk")}
-        return ok, v, cot
+        first = {k: np.asarray(res[0][k], float) for k in ("fell", "n_steady_steps", "t_walk")}
+        return ok, v, cot, first
 
     best = params.load(args.params)
-    ok, v, cot = evaluate([best])
+    ok, v, cot, _ = evaluate([best])
     if not ok[0]:
         print("warning: the start is not steady at every dt", flush=True)
     best_err = float(np.max(np.abs(v[:, 0] - args.v_target)))
@@ -107,8 +107,8 @@ def main(argv=None):
             moves = rng.standard_normal((args.n, len(z0))) * args.sigma * mask
             vecs = [np.asarray(params.from_unit(z0 + m, table)) for m in moves]
         if args.screen and len(cfgs) > 1:
-            ok, v, cot = evaluate(vecs, cfgs[:1])
-            ok1, first = ok.copy(), evaluate.first
+            ok, v, cot, first = evaluate(vecs, cfgs[:1])
+            ok1 = ok.copy()
             e1 = np.where(ok, np.abs(v[0] - args.v_target), np.inf)
             pick = np.argsort(e1)[:args.screen]
             pick = pick[np.isfinite(e1[pick])]
@@ -116,7 +116,7 @@ def main(argv=None):
             cot = np.concatenate([cot, np.full((len(cfgs) - 1, len(vecs)), np.nan)])
             if len(pick):
                 padded = list(pick) + [pick[0]] * (args.screen - len(pick))
-                ok2, v2, c2 = evaluate([vecs[j] for j in padded], cfgs[1:])
+                ok2, v2, c2, _ = evaluate([vecs[j] for j in padded], cfgs[1:])
                 ok2, v2, c2 = ok2[:len(pick)], v2[:, :len(pick)], c2[:, :len(pick)]
                 v[1:, pick], cot[1:, pick] = v2, c2
                 keep = np.zeros(len(vecs), bool)
@@ -125,8 +125,8 @@ def main(argv=None):
             else:
                 ok[:] = False
         else:
-            ok, v, cot = evaluate(vecs)
-            ok1, first = ok, evaluate.first
+            ok, v, cot, first = evaluate(vecs)
+            ok1 = ok
         err = np.max(np.abs(v - args.v_target), axis=0)
         if args.method == "cma":
             e_first = np.nan_to_num(np.abs(v[0] - args.v_target), nan=1.0)
