@@ -19,6 +19,12 @@ eq. (6) is kept:
     stop:  sum over joints of the joint-stop torque magnitude |tau_lim|   [N m]
     width: max(0, min_width - lateral ankle gap in the heading frame)     [m]
     trunk: trunk roll and pitch rates squared                         [rad^2/s^2]
+    ankle: sum over swing legs (foot unloaded) of max(0, ankle dorsiflexion
+           - ankle_swing_max)                                              [rad]
+
+The ankle term targets a cause found in the searched gaits: a swing ankle held
+about 20 deg dorsiflexed lands the foot heel-first at 15 deg, and the forefoot then
+slaps down at about 10 % of stance (human: about 0 deg at heel strike).
 """
 
 from __future__ import annotations
@@ -62,6 +68,8 @@ class CostConfig:
     w_width: float = static_field(default=0.0)
     min_width: float = static_field(default=0.05)
     w_trunk: float = static_field(default=0.0)
+    w_ankle: float = static_field(default=0.0)
+    ankle_swing_max: float = static_field(default=0.0873)  # [rad] 5 deg
     shaping_cap: float = static_field(default=50.0)
     shaping_branches: str = static_field(default="walking")
     v_schedule: tuple = static_field(default=())
@@ -95,11 +103,12 @@ def schedule_error(marks: Array, x_end: Array, t_end: Array, schedule: tuple) ->
     return sum(errs) / len(errs)
 
 
-SHAPING_TERMS = ("grf", "stop", "width", "trunk")
+SHAPING_TERMS = ("grf", "stop", "width", "trunk", "ankle")
 
 
 def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: Array,
-                  body_weight: float, cfg: CostConfig = CostConfig()) -> Array:
+                  body_weight: float, cfg: CostConfig = CostConfig(),
+                  dorsiflexion: Array | None = None, swing: Array | None = None) -> Array:
     """Per-step rates of the search-shaping measures, in :data:`SHAPING_TERMS` order.
 
     Args:
@@ -109,29 +118,38 @@ def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: 
         heading frame, + when the left ankle is to the left [m].
       trunk_rates: (2,) trunk pitch and roll rates [rad/s].
       body_weight: m g [N].
+      dorsiflexion: (2,) ankle dorsiflexion per leg [rad] (+ dorsiflexed; the
+        MuJoCo ankle hinge angle); swing: (2,) 1 where the leg's foot is unloaded.
+        Either None: the ankle rate is 0.
 
     Returns:
-      (4,) rates (the cost averages them over the walked time).
+      (5,) rates (the cost averages them over the walked time).
     """
     grf = jnp.sum(jnp.maximum(fz / body_weight - cfg.grf_max_bw, 0.0))
     stop = jnp.sum(stop_torque)
     width = jnp.maximum(cfg.min_width - ankle_gap, 0.0)
     trunk = jnp.sum(trunk_rates**2)
-    return jnp.stack([grf, stop, width, trunk])
+    if dorsiflexion is None or swing is None:
+        ankle = jnp.zeros_like(trunk)
+    else:
+        ankle = jnp.sum(swing * jnp.maximum(dorsiflexion - cfg.ankle_swing_max, 0.0))
+    return jnp.stack([grf, stop, width, trunk, ankle])
 
 
 def shaping_penalty(integrals: Array, t_walk: Array, cfg: CostConfig = CostConfig()
                     ) -> Array:
     """Weighted time averages of the shaping rates (``integrals`` = their time
     integrals over the walked time), capped at ``cfg.shaping_cap``."""
-    w = jnp.asarray([cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk], integrals.dtype)
+    w = jnp.asarray([cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk, cfg.w_ankle],
+                    integrals.dtype)
     mean = integrals / jnp.maximum(t_walk, 1e-3)
     return jnp.minimum(jnp.sum(w * mean), cfg.shaping_cap)
 
 
 def shaping_enabled(cfg: CostConfig) -> bool:
     """True when any shaping weight is non-zero."""
-    return any(w != 0.0 for w in (cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk))
+    return any(w != 0.0 for w in (cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk,
+                                  cfg.w_ankle))
 
 
 def cost_of_transport(energy: Array, mass: float, distance: Array,

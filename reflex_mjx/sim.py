@@ -609,7 +609,7 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
         tk = jnp.asarray(_mark_times(cfg), dtype)
         new = new.replace(marks=jnp.where((t < tk) & (t + dt >= tk), com[0], s.marks))
     if shaping_on:  # the search-shaping integrals (all zero with the paper's cost)
-        rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading)
+        rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading, phi, load)
         new = new.replace(shaping=s.shaping + dt * rate * alive)
     # a fallen or diverged walker is frozen: its state stops changing (a delay
     # line then gets back the sample it just gave, so only one slot is selected)
@@ -625,15 +625,20 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
 
 
 def _shaping_rates(env: Env, d: mjx.Data, cout: contact.ContactOutput, tau_lim: Array,
-                   p_ankle: Array, heading: Array) -> Array:
+                   p_ankle: Array, heading: Array, phi: Array, load: Array) -> Array:
     """The search-shaping rates of this step (:func:`reflex_mjx.cost.shaping_rates`);
-    the joint-stop term is the stops' torque |tau_lim| at the step's start."""
+    the joint-stop term is the stops' torque |tau_lim| at the step's start, the ankle
+    term the dorsiflexion at the step's start of legs whose foot load is at most the
+    steady test's contact threshold (the trunk rates are those after the step)."""
     left = jnp.stack([-heading[1], heading[0]])
     gap = vec.dot(p_ankle[0, :2] - p_ankle[1, :2], left)
     _, dpitch, _, droll, _, _ = _trunk_angles(d, env.spec)
+    dorsi = joints.from_paper_angles(phi)[:, constants.ANKLE]
+    swing = (load <= env.cfg.steady.contact_threshold).astype(phi.dtype)
     return cost.shaping_rates(cout.foot_force[:, 2], jnp.abs(tau_lim), gap,
                               jnp.stack([dpitch, droll]),
-                              env.spec.total_mass * constants.GRAVITY, env.cfg.cost)
+                              env.spec.total_mass * constants.GRAVITY, env.cfg.cost,
+                              dorsiflexion=dorsi, swing=swing)
 
 
 # ---------------------------------------------------------------------------

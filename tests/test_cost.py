@@ -116,12 +116,29 @@ def test_shaping_rates_and_penalty():
     bw = 80.0 * 9.81
     r = cost.shaping_rates(jnp.array([2.0 * bw, 0.5 * bw]), jnp.array([3.0, 1.0]),
                            jnp.asarray(0.01), jnp.array([0.5, 1.0]), bw, cfg)
-    np.testing.assert_allclose(np.asarray(r), [0.7, 4.0, 0.04, 1.25], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(r), [0.7, 4.0, 0.04, 1.25, 0.0], rtol=1e-5)
     pen = cost.shaping_penalty(r * 10.0, jnp.asarray(10.0), cfg)  # constant rates
     assert float(pen) == pytest.approx(7.0 + 2.0 + 8.0 + 2.5, rel=1e-5)
     capped = cost.shaping_penalty(r * 1e4, jnp.asarray(10.0), cfg)
     assert float(capped) == pytest.approx(cfg.shaping_cap)
     assert cost.shaping_enabled(cfg) and not cost.shaping_enabled(cost.CostConfig())
+
+
+def test_ankle_shaping_counts_swing_dorsiflexion_above_the_bound():
+    cfg = cost.CostConfig(w_ankle=3.0, ankle_swing_max=0.1)
+    bw = 80.0 * 9.81
+    args = (jnp.array([bw, 0.0]), jnp.zeros(4), jnp.asarray(0.1), jnp.zeros(2), bw, cfg)
+    # left in stance (not counted), right in swing 0.35 rad dorsiflexed: 0.25 over
+    r = cost.shaping_rates(*args, dorsiflexion=jnp.array([0.5, 0.35]),
+                           swing=jnp.array([0.0, 1.0]))
+    assert float(r[4]) == pytest.approx(0.25, rel=1e-6)
+    # plantarflexed or below the bound in swing: nothing
+    r = cost.shaping_rates(*args, dorsiflexion=jnp.array([-0.3, 0.05]),
+                           swing=jnp.array([1.0, 1.0]))
+    assert float(r[4]) == 0.0
+    assert cost.shaping_enabled(cfg)
+    pen = cost.shaping_penalty(jnp.array([0, 0, 0, 0, 0.25 * 4.0]), jnp.asarray(4.0), cfg)
+    assert float(pen) == pytest.approx(0.75, rel=1e-6)
 
 
 @pytest.mark.parametrize("fell,steady,expect", [(True, False, 200.0 - 10.0),
