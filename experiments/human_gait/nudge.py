@@ -2,7 +2,8 @@
 
 Each round draws N moves around the current best in the unit cube (sigma of the
 parameter range, optionally only over named parameters), evaluates every move at
-every --dt in one batched call per dt (C step kernel where a compiler is found),
+every --dt in one batched call per dt (C step kernel where a compiler is found, or
+the vmapped XLA step with --step-kernel off: a walker there walks as it does alone),
 and keeps the move closest to --v-target among those that do not fall and pass the
 paper's steady test at every dt, if it is closer than the current best by
 --min-gain. With --screen K the moves are first walked at the first --dt only, and
@@ -45,6 +46,9 @@ def main(argv=None):
     ap.add_argument("--method", choices=("nudge", "cma"), default="nudge")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--step-kernel", default="auto",
+                    help="auto, c, off (the vmapped XLA step, whose walkers equal a walker "
+                         "alone on it), ... (select.step_kernel_kind)")
     args = ap.parse_args(argv)
     if args.sigma <= 0 or args.n < 1 or args.rounds < 1:
         ap.error("--sigma, --n and --rounds must be positive")
@@ -65,7 +69,8 @@ def main(argv=None):
     rng = np.random.default_rng(args.seed)
 
     def evaluate(vecs, cfg_list=cfgs):
-        res = [api.simulate_batch(np.stack(vecs), args.duration, c) for c in cfg_list]
+        res = [api.simulate_batch(np.stack(vecs), args.duration, c, step_kernel=args.step_kernel)
+               for c in cfg_list]
         ok = np.ones(len(vecs), bool)
         for r in res:
             ok &= ~np.asarray(r["fell"], bool) & np.asarray(r["steady"], bool)
