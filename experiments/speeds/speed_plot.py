@@ -7,7 +7,11 @@ and stride length 1.50 +- 0.15 m at normal pace, 1.20-1.65 m/s, GAITRite adult n
 117 steps/min and 1.58 m at 1.54 m/s, Murray et al. 1964; net CoT 2.0-2.6 J/(kg m) at
 1.25-1.3 m/s; the gross CoT's minimum at 1.34 +- 0.03 m/s).
 
+Gaits steady alone are drawn as filled, joined markers; gaits that walk the 20 s but
+are not steady as open ones.
+
     python experiments/speeds/speed_plot.py experiments/speeds/check.jsonl \\
+        experiments/speeds/check_walk_1p46.jsonl experiments/speeds/check_walk_0p88.jsonl \\
         --out experiments/speeds/speeds.png
 """
 
@@ -20,7 +24,7 @@ import sys
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("rows")
+    ap.add_argument("rows", nargs="+", help="JSON lines files of check_gait.py")
     ap.add_argument("--dt", type=float, default=0.0005, help="rows of this time step")
     ap.add_argument("--out", default="speeds.png")
     args = ap.parse_args(argv)
@@ -29,7 +33,7 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [json.loads(line) for line in open(args.rows) if line.strip()]
+    rows = [json.loads(line) for f in args.rows for line in open(f) if line.strip()]
     rows = [r for r in rows if abs(r["dt"] - args.dt) < 1e-12 and not r["summary"]["fell"]]
     rows.sort(key=lambda r: r["summary"]["speed_mps"][0])
     v = [r["summary"]["speed_mps"][0] for r in rows]
@@ -44,7 +48,12 @@ def main(argv=None):
                [(1.275, 2.3, 0.025, 0.3, "human net CoT 2.0-2.6")]))
     for ax, (key, label, human) in zip(axes, panels, strict=True):
         y = [r["summary"].get(key) for r in rows]
-        ax.plot(v, y, "o-", color="C0", label="model (20 s alone)")
+        st = [bool(r["summary"]["steady"]) for r in rows]
+        ax.plot([a for a, k in zip(v, st) if k], [b for b, k in zip(y, st) if k], "o-",
+                color="C0", label="model, steady (20 s alone)")
+        if not all(st):
+            ax.plot([a for a, k in zip(v, st) if not k], [b for b, k in zip(y, st) if not k],
+                    "o", mfc="none", color="C0", label="model, walks but not steady")
         for r, vi, yi in zip(rows, v, y, strict=True):
             if yi is not None:
                 ax.annotate(r["params"].split("/")[-1].replace(".toml", ""), (vi, yi),
