@@ -118,3 +118,19 @@ def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
     s = api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg).summary
     assert not s["fell"] and s["steady"]
     assert 0.95 <= s["speed_mps"][0] <= 1.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,slope", [("walk_1p3_down5.toml", -0.05)])
+def test_the_slope_gaits_walk_steadily_on_their_incline(name, slope):
+    """assets/params/walk_1p3_down5.toml (issue 23's slope gaits): 20 s
+    alone at 0.5 ms on a constant +-5 % incline from the start, steady by the paper's
+    test, forward speed 1.3 +- 0.05 m/s."""
+    import math
+
+    path = params.ASSETS / "params" / name
+    cfg = sim.with_options(FUSED, dt=0.0005, **params.load_sim_options(path))
+    phys = sim.default_phys(slope=math.atan(slope))
+    s = api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg, phys=phys).summary
+    assert not s["fell"] and s["steady"]
+    assert 1.25 <= s["speed_mps"][0] <= 1.35
