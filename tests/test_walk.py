@@ -121,9 +121,10 @@ def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,slope", [("walk_1p3_down5.toml", -0.05)])
+@pytest.mark.parametrize("name,slope", [("walk_1p3_up5.toml", 0.05),
+                                        ("walk_1p3_down5.toml", -0.05)])
 def test_the_slope_gaits_walk_steadily_on_their_incline(name, slope):
-    """assets/params/walk_1p3_down5.toml (issue 23's slope gaits): 20 s
+    """assets/params/walk_1p3_up5.toml and _down5.toml (issue 23's slope gaits): 20 s
     alone at 0.5 ms on a constant +-5 % incline from the start, steady by the paper's
     test, forward speed 1.3 +- 0.05 m/s."""
     import math
