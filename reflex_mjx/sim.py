@@ -633,8 +633,10 @@ def _shaping_rates(env: Env, d: mjx.Data, cout: contact.ContactOutput, tau_lim: 
     left = jnp.stack([-heading[1], heading[0]])
     gap = vec.dot(p_ankle[0, :2] - p_ankle[1, :2], left)
     _, dpitch, _, droll, _, _ = _trunk_angles(d, env.spec)
-    dorsi = joints.from_paper_angles(phi)[:, constants.ANKLE]
-    swing = (load <= env.cfg.steady.contact_threshold).astype(phi.dtype)
+    dorsi = swing = None  # the ankle rate stays 0 (and costs nothing) with w_ankle 0
+    if env.cfg.cost.w_ankle != 0.0:
+        dorsi = joints.from_paper_angles(phi)[:, constants.ANKLE]
+        swing = (load <= env.cfg.steady.contact_threshold).astype(phi.dtype)
     return cost.shaping_rates(cout.foot_force[:, 2], jnp.abs(tau_lim), gap,
                               jnp.stack([dpitch, droll]),
                               env.spec.total_mass * constants.GRAVITY, env.cfg.cost,
