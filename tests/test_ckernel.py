@@ -64,6 +64,28 @@ def test_c_rollout_agrees_with_xla(fused, walk_2s):
     assert int(got["n_strikes"][0]) == int(ref["n_strikes"])
 
 
+def test_c_kernel_walker_is_independent_of_its_batch(fused, perturbed):
+    """A walker's 20 steps through the C kernel are the same bits alone and in
+    lane 4 or 8 of a batch of 10 (the second 8-lane vector, padded): search
+    batches and a walker checked alone take the same path."""
+    env, phys = fused
+    pv, s, _ = perturbed
+    adv = jax.jit(lambda p, st: ckernel.make_advance(env, 20)(p, phys, st))
+
+    def pick(idx):
+        idx = np.asarray(idx)
+        return pv[idx], jax.tree.map(lambda a: a[idx] if getattr(a, "ndim", 0) else a, s)
+
+    alone = jax.device_get(adv(*pick([0])))
+    for pos in (4, 8):
+        idx = [1 + (k % 2) for k in range(10)]
+        idx[pos] = 0
+        got = jax.device_get(adv(*pick(idx)))
+        for x, y in zip(jax.tree.leaves(alone), jax.tree.leaves(got), strict=True):
+            if getattr(x, "ndim", 0):
+                np.testing.assert_array_equal(x[0], y[pos])
+
+
 def test_c_kernel_freezes_a_diverged_walker(fused, perturbed):
     """A walker whose state blows up inside the C kernel is frozen at its last
     finite state and costs a fall (finite), as on the XLA path
