@@ -43,6 +43,10 @@ def main(argv=None):
     ap.add_argument("--min-gain", type=float, default=0.002, help="[m/s]")
     ap.add_argument("--screen", type=int, default=0,
                     help="walk only the K best steady moves of the first dt at the others")
+    ap.add_argument("--speed", choices=("steady", "mean"), default="steady",
+                    help="the speed held to --v-target: steady = eq. 6's v_avg over the "
+                         "final steady streak; mean = the whole walk's forward distance / "
+                         "duration (check_gait.py's forward speed, start included)")
     ap.add_argument("--method", choices=("nudge", "cma"), default="nudge")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=20.0)
@@ -76,7 +80,8 @@ def main(argv=None):
             ok &= ~np.asarray(r["fell"], bool) & np.asarray(r["steady"], bool)
             if args.cot_max is not None:
                 ok &= np.asarray(r["cot"]) <= args.cot_max
-        v = np.stack([np.asarray(r["v_avg"]).reshape(len(vecs), -1)[:, 0] for r in res])
+        key = "v_avg" if args.speed == "steady" else "speed_mps"
+        v = np.stack([np.asarray(r[key]).reshape(len(vecs), -1)[:, 0] for r in res])
         cot = np.stack([np.asarray(r["cot"]) for r in res])
         first = {k: np.asarray(res[0][k], float) for k in ("fell", "n_steady_steps", "t_walk")}
         return ok, v, cot, first
