@@ -3,7 +3,8 @@
 Each round draws N moves around the current best in the unit cube (sigma of the
 parameter range, optionally only over named parameters), evaluates every move at
 every --dt in one batched call per dt (C step kernel where a compiler is found, or
-the vmapped XLA step with --step-kernel off: a walker there walks as it does alone),
+the vmapped XLA step with --step-kernel off, the arithmetic of `reflex-mjx simulate`
+in another order: its rounding, unlike the C kernel's, depends on the batch),
 and keeps the move closest to --v-target among those that do not fall and pass the
 paper's steady test at every dt, if it is closer than the current best by
 --min-gain. With --screen K the moves are first walked at the first --dt only, and
@@ -51,8 +52,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--step-kernel", default="auto",
-                    help="auto, c, off (the vmapped XLA step, whose walkers equal a walker "
-                         "alone on it), ... (select.step_kernel_kind)")
+                    help="auto, c, off (the vmapped XLA step; its rounding depends on the "
+                         "batch), ... (select.step_kernel_kind)")
     args = ap.parse_args(argv)
     if args.sigma <= 0 or args.n < 1 or args.rounds < 1:
         ap.error("--sigma, --n and --rounds must be positive")
