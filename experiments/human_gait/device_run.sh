@@ -5,6 +5,7 @@
 #         end to end on the GPU; then nothing else shares the GPU until it ends
 #   GPU   a robust refinement of the shipped gait: 8 perturbed starts x 2 time steps per
 #         individual (1,024 walkers a generation, the CUDA kernel), cost = worst rollout
+#         (skipped with GPU_ROBUST=0, so that the search's time is the GPU's alone)
 #   CPU   2-core searches (the C step kernel) from CONFIGS on the remaining cores
 # usage: bash experiments/human_gait/device_run.sh WORK CONFIGS WALL_S
 #        bash experiments/human_gait/device_run.sh --collect WORK OUT   (tar of the results)
@@ -23,8 +24,8 @@ fw=experiments/find_walking/find_walking.py
 # GPU search from the nominal table (the same search as the CPU's seed 2), timed
 setsid bash -c "( time taskset -c 0,1 python3 $fw --out $work/gpu_s2 --preset human --seed 2 \
     --step-kernel cuda --max-wall-s $wall ) > $work/gpu_s2.log 2>&1" < /dev/null &
-# GPU robust refinement of the shipped gait
-setsid bash -c "taskset -c 2,3 python3 $fw --out $work/gpu_robust --start assets/params/walk_1p3.toml \
+# GPU robust refinement of the shipped gait (GPU_ROBUST=0 leaves the GPU to the search)
+[ "${GPU_ROBUST:-1}" = 1 ] && setsid bash -c "taskset -c 2,3 python3 $fw --out $work/gpu_robust --start assets/params/walk_1p3.toml \
     --preset human --set cost.shaping_branches=walking --set cost.w_grf=300 --set cost.w_stop=1 \
     --robust 8 --check-dt 0.00025 --popsize 64 --sigma 0.02 --stages 20:1000 --seed 41 \
     --step-kernel cuda --max-wall-s $wall > $work/gpu_robust.log 2>&1" < /dev/null &

@@ -1,0 +1,65 @@
+"""Walk one gait with one parameter set to each of several values, at each time step.
+
+All values are one batched call per --dt (the C step kernel where a compiler is found:
+a walker's outcome there does not depend on its batch, so each row is the walker alone
+on that kernel). Prints, and writes as JSON lines, whether each walker fell or walked
+steadily, its whole-walk speed (speed_mps), eq. 6's v_avg, the stride speed and CoT.
+
+    python experiments/speeds/param_sweep.py experiments/speeds/walk_0p8_candidate.toml \
+        --param v_x0 --values 0.8 0.9 1.0 1.1 --out /tmp/vx0.jsonl
+"""
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("params")
+    ap.add_argument("--param", required=True, help="parameter name (params table)")
+    ap.add_argument("--values", type=float, nargs="+", required=True,
+                    help="values in the parameter's own unit (SI, radians)")
+    ap.add_argument("--dt", type=float, nargs="+", default=[0.0005, 0.00025])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--step-kernel", default="auto")
+    ap.add_argument("--out", default=None, help="JSON lines file (appended)")
+    args = ap.parse_args(argv)
+    if args.duration <= 0 or any(d <= 0 for d in args.dt):
+        ap.error("--duration and --dt must be positive")
+
+    from reflex_mjx import api, params, sim
+
+    table = params.default_table()
+    if args.param not in table.names:
+        ap.error(f"unknown parameter {args.param!r}; known: {', '.join(table.names)}")
+    i = table.names.index(args.param)
+    lo, hi = float(table.lo[i]), float(table.hi[i])
+    bad = [v for v in args.values if not lo <= v <= hi]
+    if bad:
+        ap.error(f"{args.param} values {bad} are outside its bounds [{lo:g}, {hi:g}]")
+    base = np.asarray(params.load(args.params), np.float64)
+    vecs = np.repeat(base[None], len(args.values), axis=0)
+    vecs[:, i] = args.values
+    opts = params.load_sim_options(args.params)
+    log = open(args.out, "a") if args.out else None
+    for dt in args.dt:
+        cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
+        r = api.simulate_batch(vecs, args.duration, cfg, step_kernel=args.step_kernel)
+        for k, val in enumerate(args.values):
+            row = {"params": args.params, "param": args.param, "value": val, "dt": dt,
+                   **{key: float(np.asarray(r[key]).reshape(len(vecs), -1)[k, 0])
+                      for key in ("fell", "steady", "t_walk", "speed_mps", "v_avg",
+                                  "gait_speed_mps", "cot") if key in r}}
+            print(json.dumps(row), flush=True)
+            if log:
+                log.write(json.dumps(row) + "\n")
+    if log:
+        log.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
