@@ -121,6 +121,27 @@ def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.0005, 0.00025])
+def test_the_0p8_gait_walks_steadily_at_its_speed(dt):
+    """assets/params/walk_0p8.toml: 20 s alone, steady by the paper's test, settled at
+    0.8 +- 0.05 m/s by eq. 6's v_avg and by the stride speed (measured 2026-12-21:
+    v_avg 0.798 / 0.788, strides 0.840 / 0.808 m/s). Its 20 s mean is faster (0.872 /
+    0.840 m/s): the walk must start near v_x0 = 1.4 m/s (below 1.3 it falls within
+    2.5 s, experiments/README.md), so the first seconds are faster than the gait."""
+    from reflex_mjx import gait
+
+    path = params.ASSETS / "params" / "walk_0p8.toml"
+    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
+    res = api.simulate(str(path), duration=20.0, cfg=cfg,
+                       record_every=max(1, int(round(0.002 / dt))))
+    s = res.summary
+    assert not s["fell"] and s["steady"]
+    assert 0.75 <= s["v_avg_steady_mps"][0] <= 0.85
+    assert 0.75 <= gait.metrics(res.record, cfg)["gait_speed_mps"] <= 0.85
+    assert s["speed_mps"][0] < 0.9
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name,slope", [("walk_1p3_up5.toml", 0.05),
                                         ("walk_1p3_down5.toml", -0.05)])
 def test_the_slope_gaits_walk_steadily_on_their_incline(name, slope):

@@ -7,11 +7,12 @@ and stride length 1.50 +- 0.15 m at normal pace, 1.20-1.65 m/s, GAITRite adult n
 117 steps/min and 1.58 m at 1.54 m/s, Murray et al. 1964; net CoT 2.0-2.6 J/(kg m) at
 1.25-1.3 m/s; the gross CoT's minimum at 1.34 +- 0.03 m/s).
 
-Gaits steady alone are drawn as filled, joined markers; gaits that walk the 20 s but
+Speed is the stride speed (stride length / stride time over the analysed strides), the
+speed that cadence and stride length belong to. Gaits steady alone are drawn as filled, joined markers; gaits that walk the 20 s but
 are not steady as open ones.
 
     python experiments/speeds/speed_plot.py experiments/speeds/check.jsonl \\
-        experiments/speeds/check_walk_1p46.jsonl experiments/speeds/check_walk_0p88.jsonl \\
+        experiments/speeds/check_walk_1p46.jsonl experiments/speeds/check_walk_0p8.jsonl \\
         --out experiments/speeds/speeds.png
 """
 
@@ -35,8 +36,10 @@ def main(argv=None):
 
     rows = [json.loads(line) for f in args.rows for line in open(f) if line.strip()]
     rows = [r for r in rows if abs(r["dt"] - args.dt) < 1e-12 and not r["summary"]["fell"]]
-    rows.sort(key=lambda r: r["summary"]["speed_mps"][0])
-    v = [r["summary"]["speed_mps"][0] for r in rows]
+    # the stride speed (stride length / stride time over the analysed strides): the speed
+    # that cadence and stride length belong to; the 20 s mean includes the start
+    rows.sort(key=lambda r: r["summary"]["gait_speed_mps"])
+    v = [r["summary"]["gait_speed_mps"] for r in rows]
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     panels = (("cadence_steps_per_min", "cadence [steps/min]",
                [(1.42, 106.1, 0.22, 7.0, "GAITRite normal pace"),
@@ -63,7 +66,7 @@ def main(argv=None):
                         color="C3", ms=5, capsize=3, label=name)
         if key.startswith("cot"):
             ax.axvline(1.34, color="C3", ls=":", lw=1, label="human gross CoT minimum")
-        ax.set_xlabel("forward speed [m/s]")
+        ax.set_xlabel("stride speed [m/s]")
         ax.set_ylabel(label)
         ax.legend(fontsize=7)
     fig.suptitle(f"speed gaits at dt {args.dt * 1e3:g} ms (human data: "
@@ -72,7 +75,7 @@ def main(argv=None):
     fig.savefig(args.out, dpi=110)
     for r, vi in zip(rows, v, strict=True):
         s = r["summary"]
-        print(f"{r['params']}: speed {vi:.3f} m/s, steady {s['steady']}, cadence "
+        print(f"{r['params']}: stride speed {vi:.3f} m/s, steady {s['steady']}, cadence "
               f"{s['cadence_steps_per_min']:.1f}, stride {s['stride_length_m']:.3f} m, CoT "
               f"{s['cot_steady_J_per_kg_m']:.2f}")
     return 0
