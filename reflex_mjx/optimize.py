@@ -263,6 +263,14 @@ def read_checkpoint(run_dir, template) -> dict:
     return ck
 
 
+def _evaluated_values(full):
+    """(P, 48) parameter values as the float32 buffer that both the evaluation reads and
+    the generation returns. The barrier keeps XLA from fusing the unit-cube mapping into
+    its consumers, where it could be computed (FMA-contracted) otherwise than in the
+    returned copy."""
+    return jax.lax.optimization_barrier(full.astype(jnp.float32))
+
+
 class Optimizer:
     """One CMA-ES optimization (with optional IPOP restarts), resumable."""
 
@@ -359,8 +367,8 @@ class Optimizer:
             k_ask, k_tell = jax.random.split(key)
             pop, state = es.ask(k_ask, state, es_params)
             pop = jnp.clip(pop, 0.0, 1.0)
-            full = jax.vmap(self.to_full)(pop).astype(jnp.float32)
-            out = evaluate(full)
+            full = _evaluated_values(jax.vmap(self.to_full)(pop))
+            out = {**evaluate(full), "params": full}
             fit = population.sanitize(out["cost"], self.worst)
             state, _ = es.tell(k_tell, pop, fit, state, es_params)
             return state, fit, pop, out
@@ -378,7 +386,8 @@ class Optimizer:
 
             pops, states, k_tells = jax.vmap(ask)(keys, states)
             flat = pops.reshape(n_runs * popsize, -1)
-            out = evaluate(jax.vmap(self.to_full)(flat).astype(jnp.float32))
+            full = _evaluated_values(jax.vmap(self.to_full)(flat))
+            out = {**evaluate(full), "params": full}
             fit = population.sanitize(out["cost"], self.worst)
             states = jax.vmap(lambda k, p, f, st: es.tell(k, p, f, st, es_params)[0])(
                 k_tells, pops, fit.reshape(n_runs, popsize), states)
@@ -429,6 +438,7 @@ class Optimizer:
             parts = distributed.allgather(f"gen{int(state.generation_counter)}", local)
             out = {k: jnp.asarray(np.concatenate([p[k] for p in parts])[:n])
                    for k in local}
+            out["params"] = full  # ask's output buffer, the values every process walked
             fit = population.sanitize(out["cost"], self.worst)
             return tell(k_tell, pop, fit, state), fit, pop, out
 
@@ -454,11 +464,15 @@ class Optimizer:
         es, es_params = self._es(popsize)
         return jax.eval_shape(lambda k: self._es_init(es, es_params, k), jax.random.key(0))
 
-    def _write_best(self, z_best, cost_best, gen) -> None:
+    def _write_best(self, vec, cost_best, gen) -> None:
+        """Save ``vec``, the (48,) float32 values the generation walked (its output
+        ``params``), so that the file re-simulates to the recorded cost. Mapping the
+        unit-cube point again here would not do: in the jitted generation XLA may fuse
+        ``lo + (hi - lo) * z`` into one FMA, so a value can differ in its last bit, and a
+        walker on the edge of stability then walks differently."""
         if not self.is_writer:
             return
-        vec = np.asarray(self.to_full(jnp.asarray(z_best)), np.float64)
-        vec = np.clip(vec, self.table.lo, self.table.hi)
+        vec = np.asarray(vec, np.float32).astype(np.float64)
         header = (f"best of reflex-mjx optimize, generation {gen}, cost {cost_best:.4f}\n"
                   f"duration {self.cfg.duration} s, dt {self.cfg.dt} s, "
                   f"v_target {list(self.cfg.v_target)}, seed {self.cfg.seed}")
@@ -536,7 +550,7 @@ class Optimizer:
                 ck["best_z"] = np.asarray(pop[i_best])
                 ck["best_gen"] = g
                 ck["last_improve"] = g
-                self._write_best(ck["best_z"], ck["best_cost"], g)
+                self._write_best(np.asarray(out["params"][i_best]), ck["best_cost"], g)
             n_walk = int(np.sum(~np.asarray(out["fell"])))
             n_steady = int(np.sum(np.asarray(out["steady"])))
             sigma = float(jnp.mean(state.std))  # mean over runs when n_runs > 1

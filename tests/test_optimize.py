@@ -229,3 +229,22 @@ def test_tampered_checkpoints_are_refused(tmp_path, capsys):
         np.savez(f, meta=np.array(["x"]), best_z=np.array([Boom()], dtype=object))
     assert cli.main(["optimize", "--resume", str(run)]) == 2
     assert "refused" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not __import__("reflex_mjx.kernels.c", fromlist=["c"]).available(),
+                    reason="no C compiler")
+def test_saved_best_re_simulates_to_the_recorded_cost(tmp_path):
+    """best.toml holds the float32 values the generation walked, bit for bit, so the C
+    kernel (whose walkers are independent of their batch) re-simulates it alone to
+    exactly the cost the search recorded. Mapping the unit-cube point again outside
+    the jitted generation gave values that differ in their last bits."""
+    from reflex_mjx import api
+
+    cfg = _cfg(popsize=8, generations=2, duration=2.0, sigma=0.1, step_kernel="c")
+    opt = optimize.Optimizer(cfg, params.default_table().nominal, tmp_path,
+                             log=lambda *_: None)
+    ck = opt.run()
+    best = params.load(tmp_path / "best.toml")
+    r = api.simulate_batch(best[None], cfg.duration, opt.sim_cfg, step_kernel="c")
+    # before the fix: 198.94 (the re-mapped vector falls) against the recorded 101.88
+    assert float(np.asarray(r["cost"])[0]) == ck["best_cost"]
