@@ -263,12 +263,14 @@ def read_checkpoint(run_dir, template) -> dict:
     return ck
 
 
-def _evaluated_values(full):
+def _evaluated_values(full, table: params_lib.ParamTable):
     """(P, 48) parameter values as the float32 buffer that both the evaluation reads and
-    the generation returns. The barrier keeps XLA from fusing the unit-cube mapping into
+    the generation returns, clipped to the float32 bounds (``lo + (hi - lo) * 1`` can
+    round past ``hi``). The barrier keeps XLA from fusing the unit-cube mapping into
     its consumers, where it could be computed (FMA-contracted) otherwise than in the
     returned copy."""
-    return jax.lax.optimization_barrier(full.astype(jnp.float32))
+    lo, hi = (jnp.asarray(b, jnp.float32) for b in (table.lo, table.hi))
+    return jax.lax.optimization_barrier(jnp.clip(full.astype(jnp.float32), lo, hi))
 
 
 class Optimizer:
@@ -367,7 +369,7 @@ class Optimizer:
             k_ask, k_tell = jax.random.split(key)
             pop, state = es.ask(k_ask, state, es_params)
             pop = jnp.clip(pop, 0.0, 1.0)
-            full = _evaluated_values(jax.vmap(self.to_full)(pop))
+            full = _evaluated_values(jax.vmap(self.to_full)(pop), self.table)
             out = {**evaluate(full), "params": full}
             fit = population.sanitize(out["cost"], self.worst)
             state, _ = es.tell(k_tell, pop, fit, state, es_params)
@@ -386,7 +388,7 @@ class Optimizer:
 
             pops, states, k_tells = jax.vmap(ask)(keys, states)
             flat = pops.reshape(n_runs * popsize, -1)
-            full = _evaluated_values(jax.vmap(self.to_full)(flat))
+            full = _evaluated_values(jax.vmap(self.to_full)(flat), self.table)
             out = {**evaluate(full), "params": full}
             fit = population.sanitize(out["cost"], self.worst)
             states = jax.vmap(lambda k, p, f, st: es.tell(k, p, f, st, es_params)[0])(
@@ -419,7 +421,7 @@ class Optimizer:
             k_ask, k_tell = jax.random.split(key)
             pop, state = es.ask(k_ask, state, es_params)
             pop = jnp.clip(pop, 0.0, 1.0)
-            return pop, jax.vmap(self.to_full)(pop).astype(jnp.float32), state, k_tell
+            return pop, _evaluated_values(jax.vmap(self.to_full)(pop), self.table), state, k_tell
 
         ev = jax.jit(evaluate)
 
@@ -472,7 +474,10 @@ class Optimizer:
         walker on the edge of stability then walks differently."""
         if not self.is_writer:
             return
-        vec = np.asarray(vec, np.float32).astype(np.float64)
+        # a float32 bound can lie just past the float64 one; clipping in float64 gives
+        # the bound back, whose float32 is the walked value
+        vec = np.clip(np.asarray(vec, np.float32).astype(np.float64), self.table.lo,
+                      self.table.hi)
         header = (f"best of reflex-mjx optimize, generation {gen}, cost {cost_best:.4f}\n"
                   f"duration {self.cfg.duration} s, dt {self.cfg.dt} s, "
                   f"v_target {list(self.cfg.v_target)}, seed {self.cfg.seed}")

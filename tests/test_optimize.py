@@ -233,14 +233,15 @@ def test_tampered_checkpoints_are_refused(tmp_path, capsys):
 
 @pytest.mark.skipif(not __import__("reflex_mjx.kernels.c", fromlist=["c"]).available(),
                     reason="no C compiler")
-def test_saved_best_re_simulates_to_the_recorded_cost(tmp_path):
+@pytest.mark.parametrize("sigma", [0.1, 0.6])  # 0.6: many values clipped to their bounds
+def test_saved_best_re_simulates_to_the_recorded_cost(tmp_path, sigma):
     """best.toml holds the float32 values the generation walked, bit for bit, so the C
     kernel (whose walkers are independent of their batch) re-simulates it alone to
     exactly the cost the search recorded. Mapping the unit-cube point again outside
     the jitted generation gave values that differ in their last bits."""
     from reflex_mjx import api
 
-    cfg = _cfg(popsize=8, generations=2, duration=2.0, sigma=0.1, step_kernel="c")
+    cfg = _cfg(popsize=8, generations=2, duration=2.0, sigma=sigma, step_kernel="c")
     opt = optimize.Optimizer(cfg, params.default_table().nominal, tmp_path,
                              log=lambda *_: None)
     ck = opt.run()
