@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from reflex_mjx import optimize, params, population
+from reflex_mjx.kernels import c as ckernel
 
 
 def _cfg(**kw):
@@ -231,8 +232,7 @@ def test_tampered_checkpoints_are_refused(tmp_path, capsys):
     assert "refused" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(not __import__("reflex_mjx.kernels.c", fromlist=["c"]).available(),
-                    reason="no C compiler")
+@pytest.mark.skipif(not ckernel.available(), reason="no C compiler")
 @pytest.mark.parametrize("sigma", [0.1, 0.6])  # 0.6: many values clipped to their bounds
 def test_saved_best_re_simulates_to_the_recorded_cost(tmp_path, sigma):
     """best.toml holds the float32 values the generation walked, bit for bit, so the C

@@ -46,8 +46,9 @@ def main(argv=None):
                     help="walk only the K best steady moves of the first dt at the others")
     ap.add_argument("--speed", choices=("steady", "mean"), default="steady",
                     help="the speed held to --v-target: steady = eq. 6's v_avg, from the "
-                         "streak that made the walk steady to its end; mean = the whole walk's forward distance / "
-                         "duration (check_gait.py's forward speed, start included)")
+                         "streak that made the walk steady to its end; mean = the whole "
+                         "walk's forward distance / duration (check_gait.py's forward "
+                         "speed, start included)")
     ap.add_argument("--method", choices=("nudge", "cma"), default="nudge")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=20.0)

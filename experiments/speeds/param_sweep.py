@@ -3,7 +3,8 @@
 All values are one batched call per --dt (the C step kernel where a compiler is found:
 a walker's outcome there does not depend on its batch, so each row is the walker alone
 on that kernel). Prints, and writes as JSON lines, whether each walker fell or walked
-steadily, its whole-walk speed (speed_mps), eq. 6's v_avg, the stride speed and CoT.
+steadily, how long it walked, its whole-walk speed (speed_mps), eq. 6's v_avg and CoT
+(the batch summaries hold no stride speed; check_gait.py gives it).
 
     python experiments/speeds/param_sweep.py experiments/speeds/walk_0p8_candidate.toml \
         --param v_x0 --values 0.8 0.9 1.0 1.1 --out /tmp/vx0.jsonl
@@ -44,20 +45,18 @@ def main(argv=None):
     vecs = np.repeat(base[None], len(args.values), axis=0)
     vecs[:, i] = args.values
     opts = params.load_sim_options(args.params)
-    log = open(args.out, "a") if args.out else None
-    for dt in args.dt:
+    for dt in args.dt:  # each time step's rows are appended as soon as they exist
         cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
         r = api.simulate_batch(vecs, args.duration, cfg, step_kernel=args.step_kernel)
-        for k, val in enumerate(args.values):
-            row = {"params": args.params, "param": args.param, "value": val, "dt": dt,
-                   **{key: float(np.asarray(r[key]).reshape(len(vecs), -1)[k, 0])
-                      for key in ("fell", "steady", "t_walk", "speed_mps", "v_avg",
-                                  "gait_speed_mps", "cot") if key in r}}
-            print(json.dumps(row), flush=True)
-            if log:
-                log.write(json.dumps(row) + "\n")
-    if log:
-        log.close()
+        lines = [json.dumps({"params": args.params, "param": args.param, "value": val,
+                             "dt": dt, **{key: float(np.asarray(r[key]).reshape(
+                                 len(vecs), -1)[k, 0]) for key in (
+                                 "fell", "steady", "t_walk", "speed_mps", "v_avg", "cot")}})
+                 for k, val in enumerate(args.values)]
+        print("\n".join(lines), flush=True)
+        if args.out:
+            with open(args.out, "a") as f:
+                f.write("\n".join(lines) + "\n")
     return 0
 
 

@@ -8,8 +8,8 @@ and stride length 1.50 +- 0.15 m at normal pace, 1.20-1.65 m/s, GAITRite adult n
 1.25-1.3 m/s; the gross CoT's minimum at 1.34 +- 0.03 m/s).
 
 Speed is the stride speed (stride length / stride time over the analysed strides), the
-speed that cadence and stride length belong to. Gaits steady alone are drawn as filled, joined markers; gaits that walk the 20 s but
-are not steady as open ones.
+speed that cadence and stride length belong to. Gaits steady alone are drawn as filled,
+joined markers; gaits that walk the 20 s but are not steady as open ones.
 
     python experiments/speeds/speed_plot.py experiments/speeds/check.jsonl \\
         experiments/speeds/check_walk_1p46.jsonl experiments/speeds/check_walk_0p8.jsonl \\
