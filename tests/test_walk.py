@@ -21,9 +21,9 @@ def test_shipped_parameters_walk_20_s_steadily_at_1p3():
     assert s["steady"]  # six consecutive steady steps were reached (the paper's test)
     assert 1.2 <= s["v_avg_steady_mps"][0] <= 1.4
     assert 1.2 <= s["speed_mps"][0] <= 1.4
-    # the walk keeps within 10 deg of +x (measured 2026-12-17: 0.138 m/s sideways at
-    # 1.25 m/s, 6.3 deg; the steady test and the gait metrics use the walker's own
-    # heading and line of progression)
+    # the walk keeps within 10 deg of +x (measured 2026-12-21: 0.001 m/s sideways at
+    # 1.21 m/s; 2026-12-17's gait 0.138 m/s at 1.25 m/s, 6.3 deg; the steady test and
+    # the gait metrics use the walker's own heading and line of progression)
     assert abs(s["speed_mps"][1]) < 0.18 * s["speed_mps"][0]
     assert s["n_heel_strikes"] >= 24
     assert s["cost"] < 100.0  # the steady branch of eq. 6
@@ -32,9 +32,9 @@ def test_shipped_parameters_walk_20_s_steadily_at_1p3():
 @pytest.mark.slow
 @pytest.mark.parametrize("path, n, kernels, min_steady", [
     (TIGHTROPE, 4, ("off",), 4),
-    # measured 2026-12-17: 8 of 8 walk on both paths; steady 4 of 8 on the C kernel,
-    # 7 of 8 on the XLA step (the seed-2 gait before the robust refinement: 4 of 8 walk)
-    (WALK, 8, ("auto", "off"), 4)])
+    # measured 2026-12-21: 8 of 8 walk on both paths; steady 8 of 8 on the C kernel,
+    # 7 of 8 on the XLA step (walk_1p3_s2, shipped before it: 8 walk, 4 and 7 steady)
+    (WALK, 8, ("auto", "off"), 6)])
 def test_gait_survives_perturbed_initial_states(path, n, kernels, min_steady):
     """Walking is a property of the gait, not of float rounding: every one of n walkers
     started from initial conditions moved by 1 % of their ranges walks the 20 s, on
@@ -68,7 +68,7 @@ def test_tightrope_gait_walks_at_finer_time_steps(dt):
 @pytest.mark.slow
 def test_shipped_gait_walks_at_a_finer_time_step():
     """At 0.25 ms the shipped gait walks the 20 s steadily near 1.3 m/s (measured
-    2026-12-17: 1.28 m/s, steady)."""
+    2026-12-21: 1.257 m/s, steady)."""
     res = api.simulate(str(WALK), duration=20.0, record_every=0,
                        cfg=sim.with_options(WALK_CFG, dt=0.00025))
     s = res.summary
@@ -78,12 +78,12 @@ def test_shipped_gait_walks_at_a_finer_time_step():
 
 
 # Targets of the human-like gait issue that the shipped gait does not reach, per time
-# step (measured 2026-12-17; experiments/README.md, "Human-like gait", says by how much
+# step (measured 2026-12-21; experiments/README.md, "Human-like gait", says by how much
 # and why). Every other target of reflex_mjx.gaitlab.TARGETS must hold.
-_MISSED = {"knee in its stop, part of the cycle", "stance [% cycle]",
+_MISSED = {"vGRF push-off peak [BW]", "knee in its stop, part of the cycle",
            "CoT, muscles [J/(kg m)]", "vGRF correlation with human",
            "AP GRF correlation with human"}
-# at 0.5 ms the speed is 1.248 m/s, 2 mm/s below the 1.25 m/s bound
+# at 0.5 ms the speed is 1.210 m/s, 4 cm/s below the 1.25 m/s bound
 KNOWN_MISSES = {0.0005: frozenset(_MISSED | {"forward speed [m/s]"}),
                 0.00025: frozenset(_MISSED)}
 

@@ -58,10 +58,16 @@ def main(argv=None):
                 v = "None" if c["value"] is None else f"{c['value']:.3f}"
                 print(f"   {'ok ' if c['ok'] else 'NO '} {c['name']:38s} {v:>8s}  "
                       f"[{c['lo']}, {c['hi']}]")
-            if args.out:
-                with open(args.out, "a") as f:
-                    f.write(json.dumps(row) + "\n")
+            append_row(args.out, row)
     return 0
+
+
+def append_row(path, row):
+    """Append one JSON line to ``path`` (nothing when path is None): a run that stops
+    keeps every row written before it."""
+    if path:
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
 
 
 if __name__ == "__main__":
