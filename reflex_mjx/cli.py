@@ -97,6 +97,27 @@ def _sim_cfg(args):
         raise UserError(str(e)) from None
 
 
+def start_options(path, base=(), sets=()) -> dict:
+    """The model options a search from the parameter file ``path`` runs under: ``base``
+    (a config file's sim_options, a preset's), then the file's [sim_options] (the model
+    the gait was found with), then ``sets`` (--set, which win). Printed when the file
+    names any, so a search never silently leaves the gait's model."""
+    from reflex_mjx import params
+
+    opts = dict(base.items() if isinstance(base, dict) else base)
+    if path:
+        try:
+            named = params.load_sim_options(path)
+        except ValueError as e:
+            raise UserError(str(e)) from None
+        if named:
+            print(f"model options from {path}: "
+                  + ", ".join(f"{k}={v}" for k, v in named.items()), flush=True)
+        opts.update(named)
+    opts.update(_parse_sets(sets))
+    return opts
+
+
 def _progress_printer(label):
     import time
 
@@ -246,8 +267,10 @@ def cmd_optimize(args) -> int:
         kw["groups"] = tuple(args.groups.split(","))
     if args.devices is not None:
         kw["n_devices"] = args.devices
-    if args.set:
-        kw["sim_options"] = tuple(_parse_sets(args.set).items())
+    opts = start_options(args.params if not args.resume else None,
+                         kw.get("sim_options", ()), args.set)
+    if opts:
+        kw["sim_options"] = tuple(opts.items())
     if args.bounds:
         kw["bounds"] = parse_bounds(args.bounds)
     for k in ("bounds", "pushes"):
@@ -411,7 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_report, duration=20.0, out="results/report")
 
     p = sub.add_parser("optimize", help="CMA-ES search (evosax), resumable")
-    p.add_argument("--params", default=None, help="start parameters (default nominal)")
+    p.add_argument("--params", default=None,
+                   help="start parameters (default nominal); the model options the file names "
+                        "apply, --set wins")
     p.add_argument("--config", default=None, help="JSON file of optimize options")
     p.add_argument("--out", default=None, help="new run directory")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue a run")

@@ -109,3 +109,22 @@ def test_optimize_bad_bounds(tmp_path, capsys, item, needle):
     code, err = _run(["optimize", "--out", str(tmp_path / "r"), "--bounds", item], capsys)
     assert code == 2 and needle in err[0]
     assert not (tmp_path / "r").exists()
+
+
+def test_a_search_runs_under_its_start_files_model_options(tmp_path, capsys):
+    """`reflex-mjx optimize --params FILE` and find_walking.py --start FILE search the
+    gait under the model options its file names: a preset's or config's options first,
+    then the file's [sim_options], then --set (which wins)."""
+    from reflex_mjx import params
+
+    f = tmp_path / "gait.toml"
+    params.save(f, params.default_table().nominal,
+                sim_options={"contact.legs": "shanks", "contact.normal_factor_max": 3})
+    base = {"contact.legs": "none", "cost.w_grf": 100}
+    opts = cli.start_options(str(f), base, ["contact.normal_factor_max=5"])
+    assert opts == {"contact.legs": "shanks", "cost.w_grf": 100,
+                    "contact.normal_factor_max": 5}
+    assert "contact.normal_factor_max=3" in capsys.readouterr().out
+    assert cli.start_options(None, (("cost.c1", 40),), []) == {"cost.c1": 40}
+    with pytest.raises(cli.UserError, match="not found"):
+        cli.start_options(str(tmp_path / "missing.toml"))

@@ -32,7 +32,8 @@ PRESET_STAGES = {"paper": "4:150,10:150,20:100", "human": "4:150,10:150,20:300"}
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/walk")
-    ap.add_argument("--start", default=None, help="parameter file to start from")
+    ap.add_argument("--start", default=None,
+                    help="parameter file to start from (its [sim_options] apply, --set wins)")
     ap.add_argument("--stages", default=None,
                     help="comma list duration_s:generations (default: the preset's, "
                          + "; ".join(f"{k} {v}" for k, v in PRESET_STAGES.items()) + ")")
@@ -91,7 +92,7 @@ def main(argv=None):
 
     import time
 
-    from reflex_mjx.cli import _parse_sets, parse_bounds
+    from reflex_mjx.cli import _parse_sets, parse_bounds, start_options
     pushes = []
     for it in args.push:
         parts = it.split(":")
@@ -99,7 +100,8 @@ def main(argv=None):
             pushes.append((parts[0], *map(float, parts[1:])))
         except ValueError:
             ap.error(f"--push expects DIR:N:START:DUR, got {it!r}")
-    extra_options = list(_parse_sets([*PRESETS[args.preset], *args.set]).items())
+    extra_options = list(start_options(args.start, _parse_sets(PRESETS[args.preset]),
+                                       args.set).items())
     t_start = time.time()
     table = params.default_table()
     start = params.load(args.start) if args.start else table.nominal
