@@ -85,23 +85,21 @@ def parse_bounds(items) -> tuple:
 
 def _sim_cfg(args):
     """SimConfig from the parameter file's sim_options, then --set (which wins)."""
-    from reflex_mjx import params, sim
+    from reflex_mjx import sim
 
+    opts = file_options(getattr(args, "params", None), sets=args.set)
     try:
-        opts = {}
-        if getattr(args, "params", None):
-            opts = params.load_sim_options(args.params)
-        opts.update(_parse_sets(args.set))
         return sim.with_options(sim.SimConfig(), dt=args.dt, **opts)
     except (ValueError, TypeError) as e:
         raise UserError(str(e)) from None
 
 
-def start_options(path, base=(), sets=()) -> dict:
-    """The model options a search from the parameter file ``path`` runs under: ``base``
-    (a config file's sim_options, a preset's), then the file's [sim_options] (the model
-    the gait was found with), then ``sets`` (--set, which win). Printed when the file
-    names any, so a search never silently leaves the gait's model."""
+def file_options(path, base=(), sets=(), announce=False) -> dict:
+    """The model options a run from the parameter file ``path`` uses: ``base`` (a config
+    file's sim_options, a preset's), then the file's [sim_options] (the model the gait
+    was found with), then ``sets`` (--set, which win). With ``announce`` the file's
+    options are printed (the searches do, so a search never silently leaves the gait's
+    model)."""
     from reflex_mjx import params
 
     opts = dict(base.items() if isinstance(base, dict) else base)
@@ -110,7 +108,7 @@ def start_options(path, base=(), sets=()) -> dict:
             named = params.load_sim_options(path)
         except ValueError as e:
             raise UserError(str(e)) from None
-        if named:
+        if named and announce:
             print(f"model options from {path}: "
                   + ", ".join(f"{k}={v}" for k, v in named.items()), flush=True)
         opts.update(named)
@@ -267,8 +265,8 @@ def cmd_optimize(args) -> int:
         kw["groups"] = tuple(args.groups.split(","))
     if args.devices is not None:
         kw["n_devices"] = args.devices
-    opts = start_options(args.params if not args.resume else None,
-                         kw.get("sim_options", ()), args.set)
+    opts = file_options(args.params if not args.resume else None,
+                        kw.get("sim_options", ()), args.set, announce=True)
     if opts:
         kw["sim_options"] = tuple(opts.items())
     if args.bounds:

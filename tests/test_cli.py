@@ -121,10 +121,10 @@ def test_a_search_runs_under_its_start_files_model_options(tmp_path, capsys):
     params.save(f, params.default_table().nominal,
                 sim_options={"contact.legs": "shanks", "contact.normal_factor_max": 3})
     base = {"contact.legs": "none", "cost.w_grf": 100}
-    opts = cli.start_options(str(f), base, ["contact.normal_factor_max=5"])
+    opts = cli.file_options(str(f), base, ["contact.normal_factor_max=5"], announce=True)
     assert opts == {"contact.legs": "shanks", "cost.w_grf": 100,
                     "contact.normal_factor_max": 5}
     assert "contact.normal_factor_max=3" in capsys.readouterr().out
-    assert cli.start_options(None, (("cost.c1", 40),), []) == {"cost.c1": 40}
+    assert cli.file_options(None, (("cost.c1", 40),), []) == {"cost.c1": 40}
     with pytest.raises(cli.UserError, match="not found"):
-        cli.start_options(str(tmp_path / "missing.toml"))
+        cli.file_options(str(tmp_path / "missing.toml"))

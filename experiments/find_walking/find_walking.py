@@ -92,7 +92,7 @@ def main(argv=None):
 
     import time
 
-    from reflex_mjx.cli import _parse_sets, parse_bounds, start_options
+    from reflex_mjx.cli import _parse_sets, file_options, parse_bounds
     pushes = []
     for it in args.push:
         parts = it.split(":")
@@ -100,8 +100,8 @@ def main(argv=None):
             pushes.append((parts[0], *map(float, parts[1:])))
         except ValueError:
             ap.error(f"--push expects DIR:N:START:DUR, got {it!r}")
-    extra_options = list(start_options(args.start, _parse_sets(PRESETS[args.preset]),
-                                       args.set).items())
+    extra_options = list(file_options(args.start, _parse_sets(PRESETS[args.preset]),
+                                      args.set, announce=True).items())
     t_start = time.time()
     table = params.default_table()
     start = params.load(args.start) if args.start else table.nominal

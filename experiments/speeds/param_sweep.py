@@ -48,10 +48,11 @@ def main(argv=None):
     for dt in args.dt:  # each time step's rows are appended as soon as they exist
         cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
         r = api.simulate_batch(vecs, args.duration, cfg, step_kernel=args.step_kernel)
+        # one column per summary (speed_mps is (P, 2): its forward part)
+        cols = {key: np.asarray(r[key]).reshape(len(vecs), -1)[:, 0]
+                for key in ("fell", "steady", "t_walk", "speed_mps", "v_avg", "cot")}
         lines = [json.dumps({"params": args.params, "param": args.param, "value": val,
-                             "dt": dt, **{key: float(np.asarray(r[key]).reshape(
-                                 len(vecs), -1)[k, 0]) for key in (
-                                 "fell", "steady", "t_walk", "speed_mps", "v_avg", "cot")}})
+                             "dt": dt, **{key: float(c[k]) for key, c in cols.items()}})
                  for k, val in enumerate(args.values)]
         print("\n".join(lines), flush=True)
         if args.out:
