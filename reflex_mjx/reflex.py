@@ -5,7 +5,9 @@ ground-contact flag of each leg, double-support ("DS") flip-flop of the trailing
 leg, trunk-lean PD on HAM/GLU/HFL scaled by the leg load, swing-leg lean term
 latched at take-off. Lateral (SG2013 eqs. 1-5, spec C.1): load-weighted trunk
 roll PD plus contralateral swing torque compensation in stance, COM-based foot
-placement PD in swing, mapped to HAB/HAD stimulation.
+placement PD in swing, mapped to HAB/HAD stimulation. An optional sagittal
+swing term (``swing_placement="com"``, not in GH2010) drives the swing hip by the
+COM's forward velocity and position, as the foot-placement target of SG2015.
 
 Sensor signals come through three delay lines (spec B.1):
 
@@ -15,6 +17,8 @@ Sensor signals come through three delay lines (spec B.1):
   trunk pitch, pitch rate, trunk roll toward this leg, its rate, phi_HR,
   dphi_HR, lateral COM offset and velocity from the other foot toward
   this leg's side                                                      -> (2, 13)
+  and, with ``swing_placement="com"``, the COM's forward velocity and its
+  forward distance from the other foot                                 -> (2, 15)
 
 All switches are jnp.where; the optional smooth widths replace the hard
 rectifications and the stance switch (width 0 reproduces GH2010 exactly).
@@ -22,6 +26,8 @@ rectifications and the stance switch (width 0 reproduces GH2010 exactly).
 References:
   [GH2010] Geyer & Herr 2010, IEEE TNSRE 18(3):263-273.
   [SG2013] Song & Geyer 2013, eqs. (1)-(5).
+  [SG2015] Song & Geyer 2015, J Physiol 593(16), the swing-leg target
+    alpha_tgt = alpha_0 + C_d d + C_v v.
 """
 
 from __future__ import annotations
@@ -40,9 +46,11 @@ LONG = ("F_SOL", "F_GAS", "l_TA")
 MID = ("F_VAS", "phi_k", "dphi_k", "stance")
 SHORT = ("F_HAM", "F_GLU", "l_HFL", "l_HAM", "F_leg", "pitch", "dpitch", "roll",
          "droll", "phi_hr", "dphi_hr", "d_com", "v_com")
+SHORT_COM = ("v_fwd", "d_fwd")  # appended with swing_placement="com"
+SWING_PLACEMENTS = ("gh2010", "com")
 _L = {n: i for i, n in enumerate(LONG)}
 _MD = {n: i for i, n in enumerate(MID)}
-_S = {n: i for i, n in enumerate(SHORT)}
+_S = {n: i for i, n in enumerate(SHORT + SHORT_COM)}
 
 
 @struct
@@ -65,6 +73,20 @@ class ReflexOptions:
       rect_width: 0 = hard [x]^+; > 0 = softplus of that width (same unit as x).
       stance_width: 0 = hard stance switch; > 0 = sigmoid of the leg load with
         this width [N].
+      swing_placement: "gh2010" (default: the swing hip knows nothing of the
+        COM's forward motion) or "com": the swing leg's hip drive gets
+        u = swing_v_gain (v - swing_v_ref) + swing_d_gain (d - swing_d_ref),
+        with v the COM's forward speed [m/s] and d its forward distance from the
+        other (new stance) foot [m], both latched at the leg's take-off as
+        GH2010 latches the trunk lean (5 ms loop); HFL gets [u]^+ and GLU
+        [-u]^+, so a walker faster (or further ahead) than its reference swings
+        its leg further forward and a slower one shortens its step. Not in
+        GH2010 or SG2013; the form follows the foot-placement target of SG2015,
+        the latch and the muscles are [INFERRED].
+      swing_v_gain: [1/(m/s)] stimulation per m/s of forward COM speed.
+      swing_v_ref: [m/s] speed at which the velocity term is zero.
+      swing_d_gain: [1/m] stimulation per m of forward COM distance.
+      swing_d_ref: [m] distance at which the position term is zero.
     """
 
     delay_long: float = static_field(default=0.020)
@@ -78,6 +100,19 @@ class ReflexOptions:
     tau_contra_in_ds: bool = static_field(default=False)
     rect_width: float = static_field(default=0.0)
     stance_width: float = static_field(default=0.0)
+    swing_placement: str = static_field(default="gh2010")
+    swing_v_gain: float = static_field(default=0.0)
+    swing_v_ref: float = static_field(default=1.3)
+    swing_d_gain: float = static_field(default=0.0)
+    swing_d_ref: float = static_field(default=0.0)
+
+
+def short_columns(opts: ReflexOptions) -> tuple[str, ...]:
+    """Names of the short delay line's columns under ``opts``."""
+    if opts.swing_placement not in SWING_PLACEMENTS:
+        raise ValueError(f"unknown reflex.swing_placement {opts.swing_placement!r}; "
+                         f"choose one of {', '.join(SWING_PLACEMENTS)}")
+    return SHORT + (SHORT_COM if opts.swing_placement == "com" else ())
 
 
 @struct
@@ -88,11 +123,15 @@ class ReflexState:
       ds: (2,) 1.0 while the leg is the trailing leg of a double support
       stance_prev: (2,) delayed stance flag of the previous step
       theta_to: (2,) trunk pitch latched at the leg's last take-off [rad]
+      com_to: (2, 2) forward COM speed [m/s] and distance from the other foot
+        [m] latched at the leg's last take-off (zeros unless
+        swing_placement="com")
     """
 
     ds: Array
     stance_prev: Array
     theta_to: Array
+    com_to: Array
 
 
 def relu(x: Array, width: float = 0.0) -> Array:
@@ -109,14 +148,19 @@ def stance_flag(load: Array, opts: ReflexOptions) -> Array:
     return (load > opts.stance_threshold).astype(load.dtype)
 
 
-def init_state(stance: Array, pitch: Array) -> ReflexState:
-    """Initial memory: no double support, take-off lean = current pitch."""
+def init_state(stance: Array, pitch: Array, com: Array | None = None) -> ReflexState:
+    """Initial memory: no double support, take-off lean = current pitch, take-off COM
+    motion = ``com`` ((2, 2) forward speed and distance; None: zeros)."""
+    com = jnp.zeros((2, 2), stance.dtype) if com is None else com.astype(stance.dtype)
     return ReflexState(ds=jnp.zeros_like(stance), stance_prev=stance,
-                       theta_to=jnp.broadcast_to(pitch, stance.shape).astype(stance.dtype))
+                       theta_to=jnp.broadcast_to(pitch, stance.shape).astype(stance.dtype),
+                       com_to=com)
 
 
-def update_state(state: ReflexState, stance: Array, pitch: Array) -> ReflexState:
-    """Advance the DS flip-flop and the take-off lean latch.
+def update_state(state: ReflexState, stance: Array, pitch: Array,
+                 com: Array | None = None) -> ReflexState:
+    """Advance the DS flip-flop and the take-off latches of the lean and, given
+    ``com`` ((2, 2) forward COM speed and distance), of the COM motion.
 
     DS of leg i is set when the other leg enters stance while leg i is in stance,
     and cleared when either leg leaves stance (GEYER-CODE "Cross Influence").
@@ -127,7 +171,10 @@ def update_state(state: ReflexState, stance: Array, pitch: Array) -> ReflexState
     ds = stance * other * jnp.maximum(state.ds, touchdown_other)
     # theta_TO follows the (delayed) pitch during stance and is held in swing
     theta_to = stance * pitch + (1.0 - stance) * state.theta_to
-    return ReflexState(ds=ds, stance_prev=stance, theta_to=theta_to)
+    com_to = state.com_to
+    if com is not None:
+        com_to = stance[:, None] * com + (1.0 - stance[:, None]) * com_to
+    return ReflexState(ds=ds, stance_prev=stance, theta_to=theta_to, com_to=com_to)
 
 
 def stimulation(p: dict, state: ReflexState, long_d: Array, mid_d: Array, short_d: Array,
@@ -140,7 +187,8 @@ def stimulation(p: dict, state: ReflexState, long_d: Array, mid_d: Array, short_
       p: name -> scalar control parameters (see assets/params).
       state: controller memory.
       long_d: (2, 3) signals delayed by the long loop; mid_d: (2, 4); short_d:
-        (2, 13) (column order in LONG / MID / SHORT).
+        (2, 13), or (2, 15) with swing_placement="com" (column order in LONG /
+        MID / :func:`short_columns`).
       f_max_hab, r_hab, f_max_had, r_had: HAB/HAD max force [N] and moment arm
         [m] that scale desired torques to stimulation (SG2013 eqs. 4-5).
       body_weight: m g [N], normalizes the lateral leg load.
@@ -154,12 +202,14 @@ def stimulation(p: dict, state: ReflexState, long_d: Array, mid_d: Array, short_
     rw = opts.rect_width
     st = mid_d[:, _MD["stance"]]  # delayed stance flag (mid loop)
     sw = 1.0 - st
-    state = update_state(state, st, short_d[:, _S["pitch"]])
+    sd = {k: short_d[:, _S[k]] for k in short_columns(opts)}
+    com = (jnp.stack([sd["v_fwd"], sd["d_fwd"]], -1) if opts.swing_placement == "com"
+           else None)
+    state = update_state(state, st, sd["pitch"], com)
     ds = state.ds
 
     f_sol, f_gas, l_ta = (long_d[:, _L[k]] for k in LONG)
     f_vas, phi_k, dphi_k = (mid_d[:, _MD[k]] for k in ("F_VAS", "phi_k", "dphi_k"))
-    sd = {k: short_d[:, _S[k]] for k in SHORT}
     load = sd["F_leg"]
     load_c = load[::-1]
     kbw_load = p["k_bw"] * load
@@ -194,6 +244,11 @@ def stimulation(p: dict, state: ReflexState, long_d: Array, mid_d: Array, short_
     sw_hfl = (p["S0_HFL_sw"] + p["k_lean"] * (state.theta_to - p["theta_ref"])
               + p["G_HFL"] * relu(sd["l_HFL"] - p["l_off_HFL"], rw)
               - p["G_HAMHFL"] * relu(sd["l_HAM"] - p["l_off_HAM"], rw))
+    if opts.swing_placement == "com":
+        u = (opts.swing_v_gain * (state.com_to[:, 0] - opts.swing_v_ref)
+             + opts.swing_d_gain * (state.com_to[:, 1] - opts.swing_d_ref))
+        sw_hfl = sw_hfl + relu(u, rw)
+        sw_glu = sw_glu + relu(-u, rw)
 
     # ---- lateral hip control (SG2013 eqs. 1-5; spec C.1)
     if opts.lateral_gains == "separate":

@@ -294,11 +294,15 @@ def _sensors(env: Env, d: mjx.Data, mus_out: muscle.MtuOutput, cout: contact.Con
     mid_s = jnp.stack([F[:, mi["VAS"]], phi[:, constants.KNEE], phid[:, constants.KNEE],
                        stance], -1)
     ones = jnp.ones(2, d.qpos.dtype)
-    short_s = rigid.stack([  # 13 signals: a fusible stack
+    short = [  # 13 signals (15 with the COM swing placement): a fusible stack
         F[:, mi["HAM"]], F[:, mi["GLU"]], lam[:, mi["HFL"]], lam[:, mi["HAM"]], load,
         pitch * ones, dpitch * ones, roll_l * side, droll_l * side,
         phi[:, constants.HIP_ABD], phid[:, constants.HIP_ABD], d_com, v_com,
-    ], -1)
+    ]
+    if len(reflex.short_columns(env.cfg.reflex)) > len(short):
+        # forward COM speed, and COM distance ahead of the other (stance) foot
+        short += [vec.dot(vcom, f) * ones, vec.dot(com - other_foot, f)]
+    short_s = rigid.stack(short, -1)
     return long_s, mid_s, short_s, load, com, f, pitch
 
 
@@ -369,7 +373,10 @@ def init_state(env: Env, pvec: Array, phys: PhysParams, terrain: Array | None = 
         env, d, mout, zero_out, phi, phid, foot_center)
     stance0 = jnp.zeros(2, dtype).at[st].set(1.0)
     mid_s = mid_s.at[:, reflex.MID.index("stance")].set(stance0)
-    rstate = reflex.init_state(stance0, pitch)
+    cols = reflex.short_columns(env.cfg.reflex)
+    com0 = (short_s[:, cols.index("v_fwd"):cols.index("d_fwd") + 1]
+            if "v_fwd" in cols else None)
+    rstate = reflex.init_state(stance0, pitch, com0)
     z = jnp.zeros((), dtype)
     return SimState(
         data=d,

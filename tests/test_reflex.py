@@ -29,12 +29,13 @@ def p(param_table):
     return d
 
 
-def _signals(**cols):
-    """Delayed sensor arrays (long (2,3), mid (2,4), short (2,13)) set by column name;
-    each keyword is a length-2 per-leg sequence."""
-    arrs = {"long": np.zeros((2, 3)), "mid": np.zeros((2, 4)), "short": np.zeros((2, 13))}
+def _signals(short=reflex.SHORT, **cols):
+    """Delayed sensor arrays (long (2,3), mid (2,4), short (2, len(short))) set by column
+    name; each keyword is a length-2 per-leg sequence."""
+    arrs = {"long": np.zeros((2, 3)), "mid": np.zeros((2, 4)),
+            "short": np.zeros((2, len(short)))}
     for name, val in cols.items():
-        for grp, names in (("long", reflex.LONG), ("mid", reflex.MID), ("short", reflex.SHORT)):
+        for grp, names in (("long", reflex.LONG), ("mid", reflex.MID), ("short", short)):
             if name in names:
                 arrs[grp][:, names.index(name)] = val
                 break
@@ -43,11 +44,12 @@ def _signals(**cols):
     return tuple(jnp.asarray(arrs[g], jnp.float32) for g in ("long", "mid", "short"))
 
 
-def _stim(p, stance, prev_stance=None, pitch0=0.0, opts=reflex.ReflexOptions(), **cols):
+def _stim(p, stance, prev_stance=None, pitch0=0.0, opts=reflex.ReflexOptions(), com_to=None,
+          **cols):
     stance = np.asarray(stance, np.float64)
     prev = stance if prev_stance is None else np.asarray(prev_stance, np.float64)
-    state = reflex.init_state(jnp.asarray(prev, jnp.float32), jnp.float32(pitch0))
-    long_d, mid_d, short_d = _signals(stance=stance, **cols)
+    state = reflex.init_state(jnp.asarray(prev, jnp.float32), jnp.float32(pitch0), com_to)
+    long_d, mid_d, short_d = _signals(reflex.short_columns(opts), stance=stance, **cols)
     pj = {k: jnp.float32(v) for k, v in p.items()}
     stim, new, tau = reflex.stimulation(pj, state, long_d, mid_d, short_d,
                                         jnp.float32(3000.0), jnp.float32(0.06),
@@ -271,6 +273,50 @@ def test_shared_lateral_gains_option(p):
     assert tau[0] == pytest.approx(-p["p_HL_st"] * 0.01, rel=1e-4)
     with pytest.raises(ValueError, match="lateral_gains"):
         _stim(q, [0.0, 0.0], opts=reflex.ReflexOptions(lateral_gains="bogus"))
+
+
+def test_com_swing_placement_option(p):
+    """swing_placement="com": swing HFL gets [u]^+ and swing GLU [-u]^+ with
+    u = k_v (v - v_ref) + k_d (d - d_ref); stance and the other muscles are untouched;
+    zero gains reproduce GH2010 exactly."""
+    q = dict(p, theta_ref=0.0, c_theta0=0.0)
+    base, _, _ = _stim(q, [0.0, 1.0])
+    opts = reflex.ReflexOptions(swing_placement="com", swing_v_gain=2.0, swing_v_ref=1.3,
+                                swing_d_gain=0.5, swing_d_ref=0.1)
+    # leg 0 took off with the COM 0.2 m/s faster and 0.1 m further ahead than the
+    # references (latched); what the COM does in swing no longer matters
+    com_to = jnp.asarray([[1.5, 0.2], [1.5, 0.2]], jnp.float32)
+    stim, new, _ = _stim(q, [0.0, 1.0], opts=opts, com_to=com_to,
+                         v_fwd=[0.5, 1.5], d_fwd=[-0.3, 0.2])
+    np.testing.assert_allclose(np.asarray(new.com_to), [[1.5, 0.2], [1.5, 0.2]], rtol=1e-6)
+    u = 2.0 * 0.2 + 0.5 * 0.1
+    assert stim[0, MI["HFL"]] == pytest.approx(base[0, MI["HFL"]] + u, rel=1e-5)
+    assert stim[0, MI["GLU"]] == pytest.approx(base[0, MI["GLU"]], rel=1e-6)
+    others = [i for i in range(9) if i not in (MI["HFL"], MI["GLU"])]
+    np.testing.assert_allclose(stim[0, others], base[0, others], rtol=1e-6)
+    np.testing.assert_allclose(stim[1], base[1], rtol=1e-6)  # the stance leg
+    # slower than the reference: the swing GLU is raised instead
+    stim, _, _ = _stim(q, [0.0, 1.0], opts=opts,
+                       com_to=jnp.asarray([[1.1, 0.1], [1.1, 0.1]], jnp.float32))
+    assert stim[0, MI["GLU"]] == pytest.approx(base[0, MI["GLU"]] + 2.0 * 0.2, rel=1e-5)
+    assert stim[0, MI["HFL"]] == pytest.approx(base[0, MI["HFL"]], rel=1e-6)
+    zero = reflex.ReflexOptions(swing_placement="com")
+    stim, _, _ = _stim(q, [0.0, 1.0], opts=zero, com_to=com_to, v_fwd=[1.7, 1.7],
+                       d_fwd=[0.3, 0.3])
+    np.testing.assert_array_equal(stim, base)
+    assert reflex.short_columns(zero) == reflex.SHORT + ("v_fwd", "d_fwd")
+    with pytest.raises(ValueError, match="swing_placement"):
+        reflex.short_columns(reflex.ReflexOptions(swing_placement="raibert"))
+
+
+def test_com_latch_follows_stance_and_holds_in_swing():
+    state = reflex.init_state(jnp.array([1.0, 1.0]), jnp.float32(0.0))
+    np.testing.assert_array_equal(np.asarray(state.com_to), 0.0)
+    for stance, v in (([1.0, 1.0], 1.2), ([0.0, 1.0], 1.4), ([0.0, 1.0], 1.6)):
+        com = jnp.full((2, 2), v, jnp.float32)
+        state = reflex.update_state(state, jnp.asarray(stance, jnp.float32), jnp.float32(0.0),
+                                    com)
+    np.testing.assert_allclose(np.asarray(state.com_to), [[1.2, 1.2], [1.6, 1.6]], rtol=1e-6)
 
 
 def test_stance_flag_threshold_and_smoothing():

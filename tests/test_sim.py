@@ -281,3 +281,28 @@ def test_ankle_shaping_integrates_swing_dorsiflexion(phys, nominal, fast_compile
     i = cost.SHAPING_TERMS.index("ankle")
     np.testing.assert_allclose(float(s.shaping[i]), want, rtol=1e-4)
     assert float(s.shaping[i]) > 0
+
+
+def test_com_swing_placement_off_by_zero_gains(phys, nominal, fast_compile):
+    """reflex.swing_placement="com" with zero gains walks exactly as GH2010; with a gain
+    the walk changes, and the stance leg's latch holds the COM's forward speed."""
+    from reflex_mjx import dynamics
+
+    def walk(**opts):
+        env = sim.make_env(sim.with_options(sim.SimConfig(pipeline="lean"), **opts))
+        fn = jax.jit(lambda v: sim.rollout(env, v, phys, 400, record_every=400))
+        s, _ = fn.lower(nominal).compile(fast_compile)(nominal)
+        return env, s
+
+    _, base = walk()
+    _, zero = walk(**{"reflex.swing_placement": "com"})
+    np.testing.assert_array_equal(np.asarray(zero.data.qpos), np.asarray(base.data.qpos))
+    env, fast = walk(**{"reflex.swing_placement": "com", "reflex.swing_v_gain": 0.5,
+                        "reflex.swing_v_ref": 0.5})
+    assert not np.allclose(np.asarray(fast.data.qpos), np.asarray(base.data.qpos))
+    _, vcom = dynamics.com_pos_vel(fast.data, env.spec)
+    stance = np.asarray(fast.reflex.stance_prev) > 0.5
+    assert stance.any()
+    # latched 5 ms (the short delay) ago; the COM's speed changes little in 5 ms
+    np.testing.assert_allclose(np.asarray(fast.reflex.com_to)[stance, 0], float(vcom[0]),
+                               atol=0.05)

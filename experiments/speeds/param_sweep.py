@@ -26,12 +26,14 @@ def main(argv=None):
     ap.add_argument("--dt", type=float, nargs="+", default=[0.0005, 0.00025])
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--step-kernel", default="auto")
+    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                    help="model option for every row, after the file's [sim_options]")
     ap.add_argument("--out", default=None, help="JSON lines file (appended)")
     args = ap.parse_args(argv)
     if args.duration <= 0 or any(d <= 0 for d in args.dt):
         ap.error("--duration and --dt must be positive")
 
-    from reflex_mjx import api, params, sim
+    from reflex_mjx import api, cli, params, sim
 
     table = params.default_table()
     if args.param not in table.names:
@@ -44,7 +46,7 @@ def main(argv=None):
     base = np.asarray(params.load(args.params), np.float64)
     vecs = np.repeat(base[None], len(args.values), axis=0)
     vecs[:, i] = args.values
-    opts = params.load_sim_options(args.params)
+    opts = cli.file_options(args.params, sets=args.set)
     for dt in args.dt:  # each time step's rows are appended as soon as they exist
         cfg = sim.with_options(sim.SimConfig(), dt=dt, **opts)
         r = api.simulate_batch(vecs, args.duration, cfg, step_kernel=args.step_kernel)
@@ -52,7 +54,7 @@ def main(argv=None):
         cols = {key: np.asarray(r[key]).reshape(len(vecs), -1)[:, 0]
                 for key in ("fell", "steady", "t_walk", "speed_mps", "v_avg", "cot")}
         lines = [json.dumps({"params": args.params, "param": args.param, "value": val,
-                             "dt": dt, **{key: float(c[k]) for key, c in cols.items()}})
+                             "dt": dt, **({"set": args.set} if args.set else {}), **{key: float(c[k]) for key, c in cols.items()}})
                  for k, val in enumerate(args.values)]
         print("\n".join(lines), flush=True)
         if args.out:
