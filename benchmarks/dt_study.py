@@ -51,10 +51,13 @@ def stance_peaks(t, fz, alive, t_min=1.0, threshold=20.0, gap=0.05, min_len=0.2)
     return mean(impact), mean(push), len(push)
 
 
-def outcome(vec, dt, duration, substeps=1):
+def outcome(vec, dt, duration, substeps=1, options=None):
+    """One rollout's outcome; ``options``: model options (a parameter file's
+    [sim_options], ``cli.file_options``)."""
     from reflex_mjx import api, sim
 
-    cfg = sim.SimConfig(dt=dt, muscle_substeps=substeps)
+    cfg = sim.with_options(sim.SimConfig(), dt=dt, muscle_substeps=substeps,
+                           **(options or {}))
     every = max(1, int(round(0.001 / dt)))
     t0 = time.perf_counter()
     res = api.simulate(vec, duration=duration, cfg=cfg, record_every=every)
@@ -91,16 +94,18 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--dts", type=float, nargs="+", default=[0.0001, 0.00025, 0.0005, 0.001])
     args = ap.parse_args(argv)
-    from reflex_mjx import api
+    from reflex_mjx import api, cli
 
     vec = api.load_params(args.params)
-    rows = [outcome(vec, dt, args.duration) for dt in args.dts]
+    opts = cli.file_options(args.params, announce=True)  # the model the gait was found with
+    rows = [outcome(vec, dt, args.duration, options=opts) for dt in args.dts]
     ref = min(rows, key=lambda r: r["dt"])
     for r in rows:
         for k in KEYS:
             a, b = r[k], ref[k]
             r[f"rel_{k}"] = None if a is None or b in (None, 0) else abs(a - b) / abs(b)
         r["params"] = args.params or "nominal"
+        r["options"] = opts
         r["duration_s"] = args.duration
         print(json.dumps(r), flush=True)
 
