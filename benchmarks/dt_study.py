@@ -97,7 +97,7 @@ def main(argv=None):
     from reflex_mjx import api, cli
 
     vec = api.load_params(args.params)
-    opts = cli.file_options(args.params, announce=True)  # the model the gait was found with
+    opts = cli.file_options(args.params)  # the model the gait was found with (in each row)
     rows = [outcome(vec, dt, args.duration, options=opts) for dt in args.dts]
     ref = min(rows, key=lambda r: r["dt"])
     for r in rows:
