@@ -107,12 +107,18 @@ class ReflexOptions:
     swing_d_ref: float = static_field(default=0.0)
 
 
-def short_columns(opts: ReflexOptions) -> tuple[str, ...]:
-    """Names of the short delay line's columns under ``opts``."""
+def com_placement(opts: ReflexOptions) -> bool:
+    """Whether ``opts`` use the COM swing placement (its SHORT_COM columns follow
+    SHORT in the short delay line); an unknown placement is an error."""
     if opts.swing_placement not in SWING_PLACEMENTS:
         raise ValueError(f"unknown reflex.swing_placement {opts.swing_placement!r}; "
                          f"choose one of {', '.join(SWING_PLACEMENTS)}")
-    return SHORT + (SHORT_COM if opts.swing_placement == "com" else ())
+    return opts.swing_placement == "com"
+
+
+def short_columns(opts: ReflexOptions) -> tuple[str, ...]:
+    """Names of the short delay line's columns under ``opts``."""
+    return SHORT + (SHORT_COM if com_placement(opts) else ())
 
 
 @struct
@@ -202,9 +208,9 @@ def stimulation(p: dict, state: ReflexState, long_d: Array, mid_d: Array, short_
     rw = opts.rect_width
     st = mid_d[:, _MD["stance"]]  # delayed stance flag (mid loop)
     sw = 1.0 - st
+    use_com = com_placement(opts)
     sd = {k: short_d[:, _S[k]] for k in short_columns(opts)}
-    com = (jnp.stack([sd["v_fwd"], sd["d_fwd"]], -1) if opts.swing_placement == "com"
-           else None)
+    com = short_d[:, len(SHORT):] if use_com else None  # (2, 2): v_fwd, d_fwd
     state = update_state(state, st, sd["pitch"], com)
     ds = state.ds
 
@@ -244,7 +250,7 @@ def stimulation(p: dict, state: ReflexState, long_d: Array, mid_d: Array, short_
     sw_hfl = (p["S0_HFL_sw"] + p["k_lean"] * (state.theta_to - p["theta_ref"])
               + p["G_HFL"] * relu(sd["l_HFL"] - p["l_off_HFL"], rw)
               - p["G_HAMHFL"] * relu(sd["l_HAM"] - p["l_off_HAM"], rw))
-    if opts.swing_placement == "com":
+    if use_com:
         u = (opts.swing_v_gain * (state.com_to[:, 0] - opts.swing_v_ref)
              + opts.swing_d_gain * (state.com_to[:, 1] - opts.swing_d_ref))
         sw_hfl = sw_hfl + relu(u, rw)

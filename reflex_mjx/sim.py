@@ -299,7 +299,7 @@ def _sensors(env: Env, d: mjx.Data, mus_out: muscle.MtuOutput, cout: contact.Con
         pitch * ones, dpitch * ones, roll_l * side, droll_l * side,
         phi[:, constants.HIP_ABD], phid[:, constants.HIP_ABD], d_com, v_com,
     ]
-    if len(reflex.short_columns(env.cfg.reflex)) > len(short):
+    if reflex.com_placement(env.cfg.reflex):
         # forward COM speed, and COM distance ahead of the other (stance) foot
         short += [vec.dot(vcom, f) * ones, vec.dot(com - other_foot, f)]
     short_s = rigid.stack(short, -1)
@@ -373,9 +373,7 @@ def init_state(env: Env, pvec: Array, phys: PhysParams, terrain: Array | None = 
         env, d, mout, zero_out, phi, phid, foot_center)
     stance0 = jnp.zeros(2, dtype).at[st].set(1.0)
     mid_s = mid_s.at[:, reflex.MID.index("stance")].set(stance0)
-    cols = reflex.short_columns(env.cfg.reflex)
-    com0 = (short_s[:, cols.index("v_fwd"):cols.index("d_fwd") + 1]
-            if "v_fwd" in cols else None)
+    com0 = short_s[:, len(reflex.SHORT):] if reflex.com_placement(env.cfg.reflex) else None
     rstate = reflex.init_state(stance0, pitch, com0)
     z = jnp.zeros((), dtype)
     return SimState(

@@ -54,7 +54,8 @@ def main(argv=None):
         cols = {key: np.asarray(r[key]).reshape(len(vecs), -1)[:, 0]
                 for key in ("fell", "steady", "t_walk", "speed_mps", "v_avg", "cot")}
         lines = [json.dumps({"params": args.params, "param": args.param, "value": val,
-                             "dt": dt, **({"set": args.set} if args.set else {}), **{key: float(c[k]) for key, c in cols.items()}})
+                             "dt": dt, **({"set": args.set} if args.set else {}),
+                             **{key: float(c[k]) for key, c in cols.items()}})
                  for k, val in enumerate(args.values)]
         print("\n".join(lines), flush=True)
         if args.out:
