@@ -141,6 +141,28 @@ def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.0005, 0.00025, 0.000125])
+def test_the_1p6_gait_walks_steadily_at_its_speed(dt):
+    """assets/params/walk_1p6.toml: 20 s alone, steady by the paper's test, settled at
+    1.6 +- 0.05 m/s by eq. 6's v_avg and by the stride speed at 0.25 and 0.125 ms
+    (measured 2026-12-21 on the XLA step at 0.25 ms: 1.586 / 1.577 m/s). Stated miss: at
+    the default 0.5 ms, which runs this model 5 % slow (benchmarks/RESULTS.md, "The time
+    step of the gait shipped"), it settles at 1.521 / 1.516 m/s, so there the bound is
+    1.50 m/s."""
+    from reflex_mjx import gait
+
+    path = params.ASSETS / "params" / "walk_1p6.toml"
+    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
+    res = api.simulate(str(path), duration=20.0, cfg=cfg,
+                       record_every=max(1, int(round(0.002 / dt))))
+    s = res.summary
+    lo = 1.50 if dt == 0.0005 else 1.55
+    assert not s["fell"] and s["steady"]
+    assert lo <= s["v_avg_steady_mps"][0] <= 1.65
+    assert lo <= gait.metrics(res.record, cfg)["gait_speed_mps"] <= 1.65
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("dt", [0.0005, 0.00025])
 def test_the_0p8_gait_walks_steadily_at_its_speed(dt):
     """assets/params/walk_0p8.toml: 20 s alone, steady by the paper's test, settled at
