@@ -119,6 +119,21 @@ def test_shipped_gait_meets_the_human_like_targets(dt):
     assert not failed, failed
 
 
+def _walk_speed_gait(name, dt):
+    """assets/params/NAME walked alone for 20 s at ``dt`` under its model options: the
+    summary and the stride speed (gait.metrics) [m/s]; asserts it neither fell nor
+    failed the paper's steady test."""
+    from reflex_mjx import gait
+
+    path = params.ASSETS / "params" / name
+    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
+    res = api.simulate(str(path), duration=20.0, cfg=cfg,
+                       record_every=max(1, int(round(0.002 / dt))))
+    s = res.summary
+    assert not s["fell"] and s["steady"]
+    return s, gait.metrics(res.record, cfg)["gait_speed_mps"]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("dt", [0.0005, 0.00025, 0.000125])
 def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
@@ -127,16 +142,9 @@ def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
     (measured 2026-12-21 on the XLA step at 0.5 / 0.25 / 0.125 ms: v_avg 1.042 / 0.988 /
     0.994, strides 1.044 / 0.995 / 1.002 m/s). The 20 s mean (1.056 / 1.012 / 1.019 m/s)
     includes the first seconds from v_x0, so it only has to stay below 1.1 m/s."""
-    from reflex_mjx import gait
-
-    path = params.ASSETS / "params" / "walk_1p0.toml"
-    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
-    res = api.simulate(str(path), duration=20.0, cfg=cfg,
-                       record_every=max(1, int(round(0.002 / dt))))
-    s = res.summary
-    assert not s["fell"] and s["steady"]
+    s, stride = _walk_speed_gait("walk_1p0.toml", dt)
     assert 0.95 <= s["v_avg_steady_mps"][0] <= 1.05
-    assert 0.95 <= gait.metrics(res.record, cfg)["gait_speed_mps"] <= 1.05
+    assert 0.95 <= stride <= 1.05
     assert s["speed_mps"][0] < 1.1
 
 
@@ -149,17 +157,10 @@ def test_the_1p6_gait_walks_steadily_at_its_speed(dt):
     the default 0.5 ms, which runs this model 5 % slow (benchmarks/RESULTS.md, "The time
     step of the gait shipped"), it settles at 1.521 / 1.516 m/s, so there the bound is
     1.50 m/s."""
-    from reflex_mjx import gait
-
-    path = params.ASSETS / "params" / "walk_1p6.toml"
-    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
-    res = api.simulate(str(path), duration=20.0, cfg=cfg,
-                       record_every=max(1, int(round(0.002 / dt))))
-    s = res.summary
+    s, stride = _walk_speed_gait("walk_1p6.toml", dt)
     lo = 1.50 if dt == 0.0005 else 1.55
-    assert not s["fell"] and s["steady"]
     assert lo <= s["v_avg_steady_mps"][0] <= 1.65
-    assert lo <= gait.metrics(res.record, cfg)["gait_speed_mps"] <= 1.65
+    assert lo <= stride <= 1.65
 
 
 @pytest.mark.slow
@@ -170,16 +171,9 @@ def test_the_0p8_gait_walks_steadily_at_its_speed(dt):
     v_avg 0.798 / 0.788, strides 0.840 / 0.808 m/s). Its 20 s mean is faster (0.872 /
     0.840 m/s): the walk must start near v_x0 = 1.4 m/s (below 1.3 it falls within
     2.5 s, experiments/README.md), so the first seconds are faster than the gait."""
-    from reflex_mjx import gait
-
-    path = params.ASSETS / "params" / "walk_0p8.toml"
-    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
-    res = api.simulate(str(path), duration=20.0, cfg=cfg,
-                       record_every=max(1, int(round(0.002 / dt))))
-    s = res.summary
-    assert not s["fell"] and s["steady"]
+    s, stride = _walk_speed_gait("walk_0p8.toml", dt)
     assert 0.75 <= s["v_avg_steady_mps"][0] <= 0.85
-    assert 0.75 <= gait.metrics(res.record, cfg)["gait_speed_mps"] <= 0.85
+    assert 0.75 <= stride <= 0.85
     assert s["speed_mps"][0] < 0.9
 
 
