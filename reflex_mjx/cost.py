@@ -21,14 +21,21 @@ eq. (6) is kept:
     trunk: trunk roll and pitch rates squared                         [rad^2/s^2]
     ankle: sum over swing legs (foot unloaded) of max(0, ankle dorsiflexion
            - ankle_swing_max)                                              [rad]
+    vgrf:  sum over loaded feet of (F_z / (m g) - h(tau))^2, tau = time since
+           the foot's touchdown / vgrf_stance_s and h the human stance vGRF
+           (Fukuchi 2018 mean at 1.2 m/s, a sine series on 0 <= tau <= 1, 0
+           after; :func:`human_vgrf`): tracking the human curve  [BW^2]
 
 The ankle term targets a cause found in the searched gaits: a swing ankle held
 about 20 deg dorsiflexed lands the foot heel-first at 15 deg, and the forefoot then
-slaps down at about 10 % of stance (human: about 0 deg at heel strike).
+slaps down at about 10 % of stance (human: about 0 deg at heel strike). The
+vgrf term shapes the whole stance force toward the human curve, which the
+GRF ceiling alone did not (a forefoot slap and no push-off hump stay under it).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax.numpy as jnp
@@ -54,6 +61,12 @@ class CostConfig:
         branch is the mean over its segments of |mean forward COM speed in the
         segment - v_k| (:func:`schedule_error`; a segment ends at the next t_k or
         at the end of the walk), in place of |v_avg - v_target|.
+      w_grf, w_stop, w_width, w_trunk, w_ankle, w_vgrf: search-shaping weights (0:
+        the paper's cost); grf_max_bw [BW], min_width [m], ankle_swing_max [rad]
+        and vgrf_stance_s (the stance time the human vGRF curve is stretched over
+        [s]; 0.66 s, human stance at about 1.3 m/s) set their terms (module doc).
+      shaping_cap, shaping_branches: the cap of the shaping sum and the branches
+        it is added to (module doc).
     """
 
     c1: float = static_field(default=10.0)
@@ -70,6 +83,8 @@ class CostConfig:
     w_trunk: float = static_field(default=0.0)
     w_ankle: float = static_field(default=0.0)
     ankle_swing_max: float = static_field(default=0.0873)  # [rad] 5 deg
+    w_vgrf: float = static_field(default=0.0)
+    vgrf_stance_s: float = static_field(default=0.66)  # [s]
     shaping_cap: float = static_field(default=50.0)
     shaping_branches: str = static_field(default="walking")
     v_schedule: tuple = static_field(default=())
@@ -103,12 +118,39 @@ def schedule_error(marks: Array, x_end: Array, t_end: Array, schedule: tuple) ->
     return sum(errs) / len(errs)
 
 
-SHAPING_TERMS = ("grf", "stop", "width", "trunk", "ankle")
+SHAPING_TERMS = ("grf", "stop", "width", "trunk", "ankle", "vgrf")
+VGRF_SINE_TERMS = 10  # sine series of the human stance vGRF
+
+
+@functools.lru_cache(maxsize=4)
+def human_vgrf_coefficients(n_terms: int = VGRF_SINE_TERMS) -> tuple:
+    """Least-squares b_k of h(tau) = sum_k b_k sin(k pi tau), k = 1..n_terms, fitted
+    to the human stance vGRF [BW] (:func:`reflex_mjx.human.stance_grf`, 0..100 %
+    stance as tau = 0..1). A sine series is 0 at touchdown and toe-off, as the
+    curve is, and needs no table lookup in the step."""
+    import numpy as np
+
+    from reflex_mjx import human
+
+    g = human.stance_grf(201)
+    tau = g["pct"] / 100.0
+    basis = np.sin(np.pi * np.arange(1, n_terms + 1)[None, :] * tau[:, None])
+    b, *_ = np.linalg.lstsq(basis, g["fz"], rcond=None)
+    return tuple(float(x) for x in b)
+
+
+def human_vgrf(tau: Array, n_terms: int = VGRF_SINE_TERMS) -> Array:
+    """The human stance vGRF [BW] at stance fraction ``tau`` (0 outside 0..1)."""
+    b = human_vgrf_coefficients(n_terms)
+    t = jnp.clip(tau, 0.0, 1.0)
+    h = sum(bk * jnp.sin((k + 1) * math.pi * t) for k, bk in enumerate(b))
+    return jnp.where(tau < 1.0, h, 0.0)
 
 
 def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: Array,
                   body_weight: float, cfg: CostConfig = CostConfig(),
-                  dorsiflexion: Array | None = None, swing: Array | None = None) -> Array:
+                  dorsiflexion: Array | None = None, swing: Array | None = None,
+                  stance_time: Array | None = None) -> Array:
     """Per-step rates of the search-shaping measures, in :data:`SHAPING_TERMS` order.
 
     Args:
@@ -121,9 +163,11 @@ def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: 
       dorsiflexion: (2,) ankle dorsiflexion per leg [rad] (+ dorsiflexed; the
         MuJoCo ankle hinge angle); swing: (2,) 1 where the leg's foot is unloaded.
         Either None: the ankle rate is 0.
+      stance_time: (2,) time since each foot's touchdown [s] (with ``swing``); None:
+        the vgrf rate is 0.
 
     Returns:
-      (5,) rates (the cost averages them over the walked time).
+      (6,) rates (the cost averages them over the walked time).
     """
     grf = jnp.sum(jnp.maximum(fz / body_weight - cfg.grf_max_bw, 0.0))
     stop = jnp.sum(stop_torque)
@@ -133,15 +177,20 @@ def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: 
         ankle = jnp.zeros_like(trunk)
     else:
         ankle = jnp.sum(swing * jnp.maximum(dorsiflexion - cfg.ankle_swing_max, 0.0))
-    return jnp.stack([grf, stop, width, trunk, ankle])
+    if stance_time is None or swing is None:
+        vgrf = jnp.zeros_like(trunk)
+    else:
+        err = fz / body_weight - human_vgrf(stance_time / cfg.vgrf_stance_s)
+        vgrf = jnp.sum((1.0 - swing) * err**2)
+    return jnp.stack([grf, stop, width, trunk, ankle, vgrf])
 
 
 def shaping_penalty(integrals: Array, t_walk: Array, cfg: CostConfig = CostConfig()
                     ) -> Array:
     """Weighted time averages of the shaping rates (``integrals`` = their time
     integrals over the walked time), capped at ``cfg.shaping_cap``."""
-    w = jnp.asarray([cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk, cfg.w_ankle],
-                    integrals.dtype)
+    w = jnp.asarray([cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk, cfg.w_ankle,
+                     cfg.w_vgrf], integrals.dtype)
     mean = integrals / jnp.maximum(t_walk, 1e-3)
     return jnp.minimum(jnp.sum(w * mean), cfg.shaping_cap)
 
@@ -149,7 +198,7 @@ def shaping_penalty(integrals: Array, t_walk: Array, cfg: CostConfig = CostConfi
 def shaping_enabled(cfg: CostConfig) -> bool:
     """True when any shaping weight is non-zero."""
     return any(w != 0.0 for w in (cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk,
-                                  cfg.w_ankle))
+                                  cfg.w_ankle, cfg.w_vgrf))
 
 
 def cost_of_transport(energy: Array, mass: float, distance: Array,

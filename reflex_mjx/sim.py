@@ -183,7 +183,7 @@ class SimState:
       fall_time: time of the fall [s] (duration if it never fell).
       energy: metabolic energy E_M so far [J].
       com0: (3,) initial COM [m]; h0: initial trunk COM height [m].
-      shaping: (4,) time integrals of the search-shaping rates
+      shaping: (6,) time integrals of the search-shaping rates
         (:func:`reflex_mjx.cost.shaping_rates`) over the walked time.
       push: (9,) the walker's force pulse on the trunk COM and what it did
         (``PUSH_FIELDS``: force forward, left, up in the trunk's heading frame
@@ -614,7 +614,8 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
         tk = jnp.asarray(_mark_times(cfg), dtype)
         new = new.replace(marks=jnp.where((t < tk) & (t + dt >= tk), com[0], s.marks))
     if shaping_on:  # the search-shaping integrals (all zero with the paper's cost)
-        rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading, phi, load)
+        rate = _shaping_rates(env, d, cout, tau_lim, p_ank, heading, phi, load,
+                              s.steady.ground_time)
         new = new.replace(shaping=s.shaping + dt * rate * alive)
     # a fallen or diverged walker is frozen: its state stops changing (a delay
     # line then gets back the sample it just gave, so only one slot is selected)
@@ -630,22 +631,28 @@ def step_core(env: Env, pvec: Array, phys: PhysParams, s: SimState,
 
 
 def _shaping_rates(env: Env, d: mjx.Data, cout: contact.ContactOutput, tau_lim: Array,
-                   p_ankle: Array, heading: Array, phi: Array, load: Array) -> Array:
+                   p_ankle: Array, heading: Array, phi: Array, load: Array,
+                   ground_time: Array) -> Array:
     """The search-shaping rates of this step (:func:`reflex_mjx.cost.shaping_rates`);
     the joint-stop term is the stops' torque |tau_lim| at the step's start, the ankle
     term the dorsiflexion at the step's start of legs whose foot load is at most the
-    steady test's contact threshold (the trunk rates are those after the step)."""
+    steady test's contact threshold (the trunk rates are those after the step), the
+    vgrf term the vertical force of loaded feet against the human curve at their
+    time since touchdown at the step's start."""
     left = jnp.stack([-heading[1], heading[0]])
     gap = vec.dot(p_ankle[0, :2] - p_ankle[1, :2], left)
     _, dpitch, _, droll, _, _ = _trunk_angles(d, env.spec)
-    dorsi = swing = None  # the ankle rate stays 0 (and costs nothing) with w_ankle 0
+    dorsi = swing = stance_time = None  # rates left 0 (and free) with their weights 0
+    if env.cfg.cost.w_ankle != 0.0 or env.cfg.cost.w_vgrf != 0.0:
+        swing = (load <= env.cfg.steady.contact_threshold).astype(phi.dtype)
     if env.cfg.cost.w_ankle != 0.0:
         dorsi = joints.from_paper_angles(phi)[:, constants.ANKLE]
-        swing = (load <= env.cfg.steady.contact_threshold).astype(phi.dtype)
+    if env.cfg.cost.w_vgrf != 0.0:
+        stance_time = ground_time
     return cost.shaping_rates(cout.foot_force[:, 2], jnp.abs(tau_lim), gap,
                               jnp.stack([dpitch, droll]),
                               env.spec.total_mass * constants.GRAVITY, env.cfg.cost,
-                              dorsiflexion=dorsi, swing=swing)
+                              dorsiflexion=dorsi, swing=swing, stance_time=stance_time)
 
 
 # ---------------------------------------------------------------------------

@@ -65,6 +65,7 @@ class SteadyState:
     Attributes:
       contact: (2,) foot contact at the previous step
       air_time: (2,) time since each foot left the ground [s]
+      ground_time: (2,) time since each foot touched the ground (0 in the air) [s]
       snap: (2, n_edges, 3) last snapshot per slot (slot = leg for "same_leg";
         slot 0 only for "mirror") [m]
       has_snap: (2,) whether the slot holds a snapshot
@@ -81,6 +82,7 @@ class SteadyState:
 
     contact: Array
     air_time: Array
+    ground_time: Array
     snap: Array
     has_snap: Array
     n_strikes: Array
@@ -115,6 +117,7 @@ def init(contact: Array, n_edges: int, opts: SteadyOptions, dtype=jnp.float32) -
     return SteadyState(
         contact=contact.astype(dtype),
         air_time=jnp.zeros(2, dtype),
+        ground_time=jnp.zeros(2, dtype),
         snap=jnp.zeros((2, n_edges, 3), dtype),
         has_snap=jnp.zeros(2, dtype),
         n_strikes=jnp.zeros((), jnp.int32),
@@ -192,4 +195,5 @@ def update(s: SteadyState, contact: Array, top: Array, legs: Array, com_xy: Arra
             com_steady_start=jnp.where(becomes_steady, com_start, s.com_steady_start),
         )
     air = jnp.where(contact > 0.5, 0.0, s.air_time + dt)
-    return s.replace(contact=contact, air_time=air)
+    ground = jnp.where(contact > 0.5, s.ground_time + dt, 0.0)
+    return s.replace(contact=contact, air_time=air, ground_time=ground)

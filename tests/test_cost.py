@@ -116,7 +116,7 @@ def test_shaping_rates_and_penalty():
     bw = 80.0 * 9.81
     r = cost.shaping_rates(jnp.array([2.0 * bw, 0.5 * bw]), jnp.array([3.0, 1.0]),
                            jnp.asarray(0.01), jnp.array([0.5, 1.0]), bw, cfg)
-    np.testing.assert_allclose(np.asarray(r), [0.7, 4.0, 0.04, 1.25, 0.0], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(r), [0.7, 4.0, 0.04, 1.25, 0.0, 0.0], rtol=1e-5)
     pen = cost.shaping_penalty(r * 10.0, jnp.asarray(10.0), cfg)  # constant rates
     assert float(pen) == pytest.approx(7.0 + 2.0 + 8.0 + 2.5, rel=1e-5)
     capped = cost.shaping_penalty(r * 1e4, jnp.asarray(10.0), cfg)
@@ -137,8 +137,45 @@ def test_ankle_shaping_counts_swing_dorsiflexion_above_the_bound():
                            swing=jnp.array([1.0, 1.0]))
     assert float(r[4]) == 0.0
     assert cost.shaping_enabled(cfg)
-    pen = cost.shaping_penalty(jnp.array([0, 0, 0, 0, 0.25 * 4.0]), jnp.asarray(4.0), cfg)
+    pen = cost.shaping_penalty(jnp.array([0, 0, 0, 0, 0.25 * 4.0, 0]), jnp.asarray(4.0), cfg)
     assert float(pen) == pytest.approx(0.75, rel=1e-6)
+
+
+def test_human_vgrf_series_follows_the_human_stance_curve():
+    """The sine series is the Fukuchi stance vGRF within 0.05 BW, 0 at touchdown and
+    toe-off, and 0 outside the stance."""
+    from reflex_mjx import human
+
+    g = human.stance_grf(101)
+    h = np.asarray(cost.human_vgrf(jnp.asarray(g["pct"] / 100.0)))
+    assert np.max(np.abs(h - g["fz"])) < 0.05
+    assert np.corrcoef(h, g["fz"])[0, 1] > 0.995
+    np.testing.assert_allclose(np.asarray(cost.human_vgrf(jnp.array([0.0, 1.0, 1.3, -0.2]))),
+                               0.0, atol=1e-6)
+
+
+def test_vgrf_shaping_tracks_the_human_curve_on_loaded_feet():
+    cfg = cost.CostConfig(w_vgrf=2.0, vgrf_stance_s=0.6)
+    bw = 80.0 * 9.81
+    t = jnp.array([0.45, 0.15])  # 75 % and 25 % of the stretched stance
+    human_bw = cost.human_vgrf(t / 0.6)
+    args = (jnp.zeros(4), jnp.asarray(0.1), jnp.zeros(2), bw, cfg)
+    # both feet loaded with exactly the human force: nothing
+    r = cost.shaping_rates(human_bw * bw, *args, swing=jnp.zeros(2), stance_time=t)
+    assert float(r[5]) == pytest.approx(0.0, abs=1e-8)
+    # left 0.3 BW over it, right in swing (not counted)
+    r = cost.shaping_rates((human_bw + jnp.array([0.3, 0.5])) * bw, *args,
+                           swing=jnp.array([0.0, 1.0]), stance_time=t)
+    assert float(r[5]) == pytest.approx(0.09, rel=1e-4)
+    # a foot still loaded after the stretched stance: the whole force counts
+    r = cost.shaping_rates(jnp.array([0.5 * bw, 0.0]), *args, swing=jnp.array([0.0, 1.0]),
+                           stance_time=jnp.array([0.7, 0.0]))
+    assert float(r[5]) == pytest.approx(0.25, rel=1e-5)
+    # without the stance times the term is off
+    assert float(cost.shaping_rates(jnp.array([bw, bw]), *args)[5]) == 0.0
+    assert cost.shaping_enabled(cfg)
+    pen = cost.shaping_penalty(jnp.array([0, 0, 0, 0, 0, 0.09 * 4.0]), jnp.asarray(4.0), cfg)
+    assert float(pen) == pytest.approx(0.18, rel=1e-5)
 
 
 @pytest.mark.parametrize("fell,steady,expect", [(True, False, 200.0 - 10.0),

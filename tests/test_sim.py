@@ -283,6 +283,31 @@ def test_ankle_shaping_integrates_swing_dorsiflexion(phys, nominal, fast_compile
     assert float(s.shaping[i]) > 0
 
 
+def test_vgrf_shaping_integrates_the_error_to_the_human_curve(phys, nominal, fast_compile):
+    """The vgrf search-shaping integral equals the same sum over the recorded walk:
+    dt x (F_z / m g - human(time since touchdown / stance time))^2 over loaded feet,
+    with the time since touchdown counted from the recorded foot loads."""
+    from reflex_mjx import constants, cost
+
+    env = sim.make_env(sim.with_options(sim.SimConfig(pipeline="lean"),
+                                        **{"cost.w_vgrf": 1.0, "cost.vgrf_stance_s": 0.1}))
+    fn = jax.jit(lambda v: sim.rollout(env, v, phys, 400, record_every=1))
+    s, rec = fn.lower(nominal).compile(fast_compile)(nominal)
+    grf = np.asarray(rec.grf, np.float64)
+    loaded = np.linalg.norm(grf[:, :, :3], axis=-1) > env.cfg.steady.contact_threshold
+    dt = env.cfg.dt
+    ground = np.zeros_like(grf[:, :, 0])  # time since touchdown at each step's start
+    for k in range(1, len(ground)):
+        ground[k] = np.where(loaded[k - 1], ground[k - 1] + dt, 0.0)
+    assert loaded.any() and (~loaded).any() and (ground > 0.1).any()
+    bw = env.spec.total_mass * constants.GRAVITY
+    err = grf[:, :, 2] / bw - np.asarray(cost.human_vgrf(jnp.asarray(ground / 0.1)))
+    want = dt * np.sum(loaded * err**2)
+    i = cost.SHAPING_TERMS.index("vgrf")
+    np.testing.assert_allclose(float(s.shaping[i]), want, rtol=1e-3)
+    assert float(s.shaping[i]) > 0
+
+
 def test_com_swing_placement_off_by_zero_gains(phys, nominal, fast_compile):
     """reflex.swing_placement="com" with zero gains walks exactly as GH2010; with a gain
     the walk changes, and the stance leg's latch holds the COM's forward speed."""
