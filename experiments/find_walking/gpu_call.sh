@@ -7,7 +7,8 @@
 # them: unpack the returned runs.tgz into .gpu_runs/ (cache.tgz into .cache/) and carry it.
 # CONFIGS lines: `NAME SEED FLAGS` (a find_walking.py search), or `!NAME COMMAND` (any
 # command, e.g. a check of a gait, run on the next 2 cores; output in NAME.log); a NAME that
-# starts with @ runs its search on the GPU (CUDA step kernel) instead of the C kernel.
+# starts with @ runs its search on the GPU (CUDA step kernel) instead of the C kernel, and
+# `!@NAME COMMAND` runs the command with the GPU visible (JAX_PLATFORMS unset).
 # usage: bash experiments/find_walking/gpu_call.sh "SEEDS" CONFIGS WALL_S
 set -u
 seeds=$1; configs=$2; wall=$3
@@ -27,7 +28,9 @@ while read -r name seed flags; do
   c0=$((2 * slot)); c1=$((2 * slot + 1))
   if [ "$c1" -ge "$(nproc)" ]; then echo "no cores left for $name" >&2; break; fi
   if [ "${name:0:1}" = "!" ]; then
-    setsid bash -c "JAX_PLATFORMS=cpu taskset -c $c0,$c1 timeout $wall $seed $flags >> $work/${name:1}.log 2>&1" < /dev/null &
+    env=JAX_PLATFORMS=cpu; name=${name:1}
+    if [ "${name:0:1}" = "@" ]; then name=${name:1}; env=""; fi
+    setsid bash -c "$env taskset -c $c0,$c1 timeout -s INT $wall $seed $flags >> $work/$name.log 2>&1" < /dev/null &
     slot=$((slot + 1)); continue
   fi
   env=JAX_PLATFORMS=cpu
@@ -38,7 +41,7 @@ while read -r name seed flags; do
 done < "$configs"
 sleep 5; echo "$(ps aux | grep -c '[f]ind_walking') searches running"
 # find_walking stops itself after WALL_S (a checkpoint at the generation it reached)
-while pgrep -f "find_walking.py|taskset -c" > /dev/null && [ "$SECONDS" -lt $((wall + 40)) ]; do sleep 5; done
+while pgrep -f "find_walking.py|nudge.py|taskset -c" > /dev/null && [ "$SECONDS" -lt $((wall + 40)) ]; do sleep 5; done
 pkill -INT -f find_walking.py; sleep 10
 for f in "$work"/*.log; do echo "== $f"; grep -v "import warp\|import mujoco_warp" "$f" | tail -3; done
 tar czf "$OUT/runs.tgz" -C "$work" .

@@ -7,7 +7,7 @@ the vmapped XLA step with --step-kernel off, the arithmetic of `reflex-mjx simul
 in another order: its rounding, unlike the C kernel's, depends on the batch),
 and keeps the move closest to --v-target among those that do not fall and pass the
 paper's steady test at every dt, if it is closer than the current best by
---min-gain. With --screen K the moves are first walked at the first --dt only, and
+--min-gain (a start that fails that test takes the first move that passes it). With --screen K the moves are first walked at the first --dt only, and
 the K steady ones closest to the target (a batch of K, padded) at the others.
 With --method cma a round is one CMA-ES generation (evosax) over the moved
 parameters instead, ranked by the same rule: steady at every dt by the speed error,
@@ -16,12 +16,21 @@ steady steps at the first dt, fallen walkers last by how long they walked. Write
 the best so far after every round (nothing is lost on an interrupt) and one JSON
 line per round.
 
+With --starts K every move is also walked from K-1 perturbed initial conditions at
+the first --dt (the "initial" parameters moved by N(0, --start-noise) in unit-cube
+units, as ``find_walking.py --robust``) and must be steady from each. With
+--vgrf-weight W the score is the speed error plus W times the mean rate of the
+human-vGRF tracking error (cost.w_vgrf's integrand [BW^2], at the first dt; the
+objective only, the walk is unchanged), and --vgrf-max R refuses moves whose rate
+exceeds R at any dt: a nudge towards speed that keeps the force's shape.
+
     python experiments/human_gait/nudge.py experiments/human_gait/robust_hs10_dt_g97.toml \
         --out /tmp/nudge --v-target 1.3 --sigma 0.01 --n 64 --rounds 20
 """
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -41,6 +50,15 @@ def main(argv=None):
     ap.add_argument("--only", nargs="*", default=None, help="move only these parameters")
     ap.add_argument("--cot-max", type=float, default=None,
                     help="refuse moves whose CoT exceeds this [J/(kg m)] at any dt")
+    ap.add_argument("--starts", type=int, default=1,
+                    help="also walk each move from this many perturbed initial "
+                         "conditions at the first dt (1: the file's only)")
+    ap.add_argument("--start-noise", type=float, default=0.01,
+                    help="std of the perturbed starts' offsets (unit cube)")
+    ap.add_argument("--vgrf-weight", type=float, default=0.0,
+                    help="add this times the vGRF tracking-error rate [BW^2] to the score")
+    ap.add_argument("--vgrf-max", type=float, default=None,
+                    help="refuse moves whose vGRF tracking-error rate exceeds this at any dt")
     ap.add_argument("--min-gain", type=float, default=0.002, help="[m/s]")
     ap.add_argument("--screen", type=int, default=0,
                     help="walk only the K best steady moves of the first dt at the others")
@@ -50,20 +68,30 @@ def main(argv=None):
                          "walk's forward distance / duration (check_gait.py's forward "
                          "speed, start included)")
     ap.add_argument("--method", choices=("nudge", "cma"), default="nudge")
+    ap.add_argument("--slope", type=float, default=0.0,
+                    help="walk on an incline of this rise over run (+ uphill)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--step-kernel", default="auto",
                     help="auto, c, off (the vmapped XLA step; its rounding depends on the "
                          "batch), ... (select.step_kernel_kind)")
     args = ap.parse_args(argv)
-    if args.sigma <= 0 or args.n < 1 or args.rounds < 1:
-        ap.error("--sigma, --n and --rounds must be positive")
+    if args.sigma <= 0 or args.n < 1 or args.rounds < 1 or args.starts < 1:
+        ap.error("--sigma, --n, --rounds and --starts must be positive")
 
-    from reflex_mjx import api, params, sim
+    from reflex_mjx import api, cost, params, population, sim
 
     table = params.default_table()
     opts = params.load_sim_options(args.params)
-    cfgs = [sim.with_options(sim.SimConfig(), dt=dt, **opts) for dt in args.dt]
+    track = args.vgrf_weight != 0.0 or args.vgrf_max is not None
+    if track and not float(opts.get("cost.w_vgrf", 0.0)):
+        opts_eval = {**opts, "cost.w_vgrf": 1e-6}  # computes the rates; walks the same
+    else:
+        opts_eval = opts
+    cfgs = [sim.with_options(sim.SimConfig(), dt=dt, **opts_eval) for dt in args.dt]
+    i_vgrf = cost.SHAPING_TERMS.index("vgrf")
+    phys = sim.default_phys(slope=math.atan(args.slope))
+    offsets = population.replica_offsets(table, args.starts, args.start_noise, args.seed + 1)
     mask = np.ones(len(table.names))
     if args.only:
         unknown = [n for n in args.only if n not in table.names]
@@ -74,26 +102,51 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
 
+    def batch_size(c):
+        """One batch shape per dt (the moves; the screened moves at the later dts), so
+        that each dt compiles once: shorter batches are padded with their first row."""
+        return args.screen if (args.screen and len(cfgs) > 1 and c is not cfgs[0]) else args.n
+
     def evaluate(vecs, cfg_list=cfgs):
-        res = [api.simulate_batch(np.stack(vecs), args.duration, c, step_kernel=args.step_kernel)
-               for c in cfg_list]
-        ok = np.ones(len(vecs), bool)
+        n = len(vecs)
+        res, starts_ok = [], np.ones(n, bool)
+        for c in cfg_list:
+            m = max(n, batch_size(c))
+            padded = np.stack(list(vecs) + [vecs[0]] * (m - n))
+            k = args.starts if c is cfgs[0] else 1  # the moves x the perturbed starts
+            batch = (padded[:, None, :] + offsets[None, :k]).reshape(-1, len(table.names))
+            r = api.simulate_batch(batch, args.duration, c, phys=phys,
+                                   step_kernel=args.step_kernel)
+            r = {key: np.asarray(x).reshape(m, k, *np.shape(x)[1:])[:n] for key, x in r.items()}
+            good = ~r["fell"].astype(bool) & r["steady"].astype(bool)
+            starts_ok &= good.all(axis=1)
+            res.append({key: x[:, 0] for key, x in r.items()})
+        ok = starts_ok.copy()
         for r in res:
             ok &= ~np.asarray(r["fell"], bool) & np.asarray(r["steady"], bool)
             if args.cot_max is not None:
                 ok &= np.asarray(r["cot"]) <= args.cot_max
+            if args.vgrf_max is not None:
+                ok &= np.asarray(r["shaping_means"])[:, i_vgrf] <= args.vgrf_max
         key = "v_avg" if args.speed == "steady" else "speed_mps"
-        v = np.stack([np.asarray(r[key]).reshape(len(vecs), -1)[:, 0] for r in res])
+        v = np.stack([np.asarray(r[key]).reshape(n, -1)[:, 0] for r in res])
         cot = np.stack([np.asarray(r["cot"]) for r in res])
         first = {k: np.asarray(res[0][k], float) for k in ("fell", "n_steady_steps", "t_walk")}
+        first["vgrf"] = np.asarray(res[0]["shaping_means"], float)[:, i_vgrf]
         return ok, v, cot, first
 
+    def score(v, vgrf):
+        """Max speed error over the dts plus the weighted vGRF tracking rate."""
+        return np.max(np.abs(v - args.v_target), axis=0) + args.vgrf_weight * vgrf
+
     best = params.load(args.params)
-    ok, v, cot, _ = evaluate([best])
+    ok, v, cot, first = evaluate([best])
     if not ok[0]:
-        print("warning: the start is not steady at every dt", flush=True)
-    best_err = float(np.max(np.abs(v[:, 0] - args.v_target)))
-    print(f"start: v {v[:, 0].round(3)} cot {cot[:, 0].round(2)} err {best_err:.3f}", flush=True)
+        print("warning: the start is not steady at every dt (and start)", flush=True)
+    # a start that fails the rule takes the first move that passes it
+    best_err = float(score(v, first["vgrf"])[0]) if ok[0] else math.inf
+    print(f"start: v {v[:, 0].round(3)} cot {cot[:, 0].round(2)} vgrf rate "
+          f"{first['vgrf'][0]:.4f} score {best_err:.4f}", flush=True)
     log = open(out / "rounds.jsonl", "a")
     z_start = np.asarray(params.to_unit(best, table), np.float32)
     free = np.flatnonzero(mask)
@@ -127,9 +180,7 @@ def main(argv=None):
             v = np.concatenate([v, np.full((len(cfgs) - 1, len(vecs)), np.nan)])
             cot = np.concatenate([cot, np.full((len(cfgs) - 1, len(vecs)), np.nan)])
             if len(pick):
-                padded = list(pick) + [pick[0]] * (args.screen - len(pick))
-                ok2, v2, c2, _ = evaluate([vecs[j] for j in padded], cfgs[1:])
-                ok2, v2, c2 = ok2[:len(pick)], v2[:, :len(pick)], c2[:, :len(pick)]
+                ok2, v2, c2, _ = evaluate([vecs[j] for j in pick], cfgs[1:])
                 v[1:, pick], cot[1:, pick] = v2, c2
                 keep = np.zeros(len(vecs), bool)
                 keep[pick] = ok2
@@ -139,7 +190,7 @@ def main(argv=None):
         else:
             ok, v, cot, first = evaluate(vecs)
             ok1 = ok
-        err = np.max(np.abs(v - args.v_target), axis=0)
+        err = score(v, first["vgrf"])
         if args.method == "cma":
             e_first = np.nan_to_num(np.abs(v[0] - args.v_target), nan=1.0)
             unsteady = 3.0 - np.minimum(first["n_steady_steps"], 6.0) / 6.0
@@ -156,14 +207,18 @@ def main(argv=None):
             best, best_err = vecs[i], float(err[i])
             params.save(out / "best.toml", best, table, sim_options=opts,
                         header=f"nudge.py from {args.params}, round {rnd}, "
-                               f"v {v[:, i].round(4).tolist()} at dt {args.dt}")
-        row = {"round": rnd, "n_ok": int(ok.sum()), "took": took, "best_err": best_err,
-               "v": v[:, i].tolist(), "cot": cot[:, i].tolist(), "wall_s": time.time() - t0}
+                               f"v {v[:, i].round(4).tolist()} at dt {args.dt}, "
+                               f"vGRF rate {first['vgrf'][i]:.4f}")
+        row = {"round": rnd, "n_ok": int(ok.sum()), "took": took,
+               "best_err": best_err if math.isfinite(best_err) else None,
+               "v": v[:, i].tolist(), "cot": cot[:, i].tolist(),
+               "vgrf_rate": float(first["vgrf"][i]), "wall_s": time.time() - t0}
         log.write(json.dumps(row) + "\n")
         log.flush()
         print(f"round {rnd}: {ok.sum()}/{args.n} steady at every dt; "
               f"{'took' if took else 'kept'} v {np.round(v[:, i], 3)} "
-              f"cot {np.round(cot[:, i], 2)}; best err {best_err:.3f} "
+              f"cot {np.round(cot[:, i], 2)} vgrf {first['vgrf'][i]:.4f}; "
+              f"best score {best_err:.4f} "
               f"({time.time() - t0:.0f} s)", flush=True)
     return 0
 
