@@ -7,7 +7,10 @@ the vmapped XLA step with --step-kernel off, the arithmetic of `reflex-mjx simul
 in another order: its rounding, unlike the C kernel's, depends on the batch),
 and keeps the move closest to --v-target among those that do not fall and pass the
 paper's steady test at every dt, if it is closer than the current best by
---min-gain (a start that fails that test takes the first move that passes it). With --screen K the moves are first walked at the first --dt only, and
+--min-gain (a start that fails that test takes the first move that passes it).
+With --confirm a move is taken only after it also walks steadily alone on the XLA
+step (the path of ``reflex-mjx simulate``, check_gait.py and the tests), whose
+rounding differs from the C kernel's. With --screen K the moves are first walked at the first --dt only, and
 the K steady ones closest to the target (a batch of K, padded) at the others.
 With --method cma a round is one CMA-ES generation (evosax) over the moved
 parameters instead, ranked by the same rule: steady at every dt by the speed error,
@@ -55,10 +58,18 @@ def main(argv=None):
                          "conditions at the first dt (1: the file's only)")
     ap.add_argument("--start-noise", type=float, default=0.01,
                     help="std of the perturbed starts' offsets (unit cube)")
+    ap.add_argument("--score", choices=("max", "mean"), default="max",
+                    help="speed error over the dts: the largest (max) or the mean")
     ap.add_argument("--vgrf-weight", type=float, default=0.0,
                     help="add this times the vGRF tracking-error rate [BW^2] to the score")
     ap.add_argument("--vgrf-max", type=float, default=None,
                     help="refuse moves whose vGRF tracking-error rate exceeds this at any dt")
+    ap.add_argument("--confirm", choices=("none", "first", "all"), default="none",
+                    help="before taking a move, walk it alone on the XLA step "
+                         "(api.simulate, as check_gait.py and the tests do) at the first "
+                         "dt or at every dt, and take it only if steady there too")
+    ap.add_argument("--confirm-tries", type=int, default=2,
+                    help="moves tried alone per round, best first")
     ap.add_argument("--min-gain", type=float, default=0.002, help="[m/s]")
     ap.add_argument("--screen", type=int, default=0,
                     help="walk only the K best steady moves of the first dt at the others")
@@ -135,9 +146,23 @@ def main(argv=None):
         first["vgrf"] = np.asarray(res[0]["shaping_means"], float)[:, i_vgrf]
         return ok, v, cot, first
 
+    def confirmed(vec):
+        """Whether ``vec`` walked alone (api.simulate, the XLA step with the recording
+        of check_gait.py and the tests) at the first dt (--confirm first) or at every
+        dt (all) neither falls nor fails the steady test."""
+        for c in cfgs[:1] if args.confirm == "first" else cfgs:
+            res = api.simulate(np.asarray(vec), duration=args.duration, cfg=c, phys=phys,
+                               record_every=max(1, int(round(0.002 / c.dt))))
+            if res.summary["fell"] or not res.summary["steady"]:
+                print(f"   a move steady in the batch is not steady alone at dt {c.dt}",
+                      flush=True)
+                return False
+        return True
+
     def score(v, vgrf):
-        """Max speed error over the dts plus the weighted vGRF tracking rate."""
-        return np.max(np.abs(v - args.v_target), axis=0) + args.vgrf_weight * vgrf
+        """Speed error over the dts (--score) plus the weighted vGRF tracking rate."""
+        reduce = np.max if args.score == "max" else np.mean
+        return reduce(np.abs(v - args.v_target), axis=0) + args.vgrf_weight * vgrf
 
     best = params.load(args.params)
     ok, v, cot, first = evaluate([best])
@@ -202,6 +227,11 @@ def main(argv=None):
             state, _ = es.tell(k_tell, pop, jnp.asarray(fit, jnp.float32), state, es_params)
         err = np.where(ok, err, np.inf)
         i = int(np.argmin(err))
+        for _ in range(args.confirm_tries if args.confirm != "none" else 0):
+            if not err[i] < best_err - args.min_gain or confirmed(vecs[i]):
+                break
+            err[i] = np.inf  # steady in the batch, not when walked alone
+            i = int(np.argmin(err))
         took = bool(err[i] < best_err - args.min_gain)
         if took:
             best, best_err = vecs[i], float(err[i])
