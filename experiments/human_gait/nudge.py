@@ -8,9 +8,7 @@ in another order: its rounding, unlike the C kernel's, depends on the batch),
 and keeps the move closest to --v-target among those that do not fall and pass the
 paper's steady test at every dt, if it is closer than the current best by
 --min-gain (a start that fails that test takes the first move that passes it).
-With --confirm a move is taken only after it also walks steadily alone on the XLA
-step (the path of ``reflex-mjx simulate``, check_gait.py and the tests), whose
-rounding differs from the C kernel's. With --screen K the moves are first walked at the first --dt only, and
+With --screen K the moves are first walked at the first --dt only, and
 the K steady ones closest to the target (a batch of K, padded) at the others.
 With --method cma a round is one CMA-ES generation (evosax) over the moved
 parameters instead, ranked by the same rule: steady at every dt by the speed error,
@@ -25,7 +23,10 @@ units, as ``find_walking.py --robust``) and must be steady from each. With
 --vgrf-weight W the score is the speed error plus W times the mean rate of the
 human-vGRF tracking error (cost.w_vgrf's integrand [BW^2], at the first dt; the
 objective only, the walk is unchanged), and --vgrf-max R refuses moves whose rate
-exceeds R at any dt: a nudge towards speed that keeps the force's shape.
+exceeds R at any dt: a nudge towards speed that keeps the force's shape. With
+--confirm a move is taken only after it also walks steadily alone on the XLA step
+(the path of ``reflex-mjx simulate``, check_gait.py and the tests), whose rounding
+differs from the C kernel's.
 
     python experiments/human_gait/nudge.py experiments/human_gait/robust_hs10_dt_g97.toml \
         --out /tmp/nudge --v-target 1.3 --sigma 0.01 --n 64 --rounds 20
@@ -100,6 +101,7 @@ def main(argv=None):
     else:
         opts_eval = opts
     cfgs = [sim.with_options(sim.SimConfig(), dt=dt, **opts_eval) for dt in args.dt]
+    alone_cfgs = [sim.with_options(sim.SimConfig(), dt=dt, **opts) for dt in args.dt]
     i_vgrf = cost.SHAPING_TERMS.index("vgrf")
     phys = sim.default_phys(slope=math.atan(args.slope))
     offsets = population.replica_offsets(table, args.starts, args.start_noise, args.seed + 1)
@@ -132,9 +134,8 @@ def main(argv=None):
             good = ~r["fell"].astype(bool) & r["steady"].astype(bool)
             starts_ok &= good.all(axis=1)
             res.append({key: x[:, 0] for key, x in r.items()})
-        ok = starts_ok.copy()
+        ok = starts_ok  # no fall and steady from every start at every dt
         for r in res:
-            ok &= ~np.asarray(r["fell"], bool) & np.asarray(r["steady"], bool)
             if args.cot_max is not None:
                 ok &= np.asarray(r["cot"]) <= args.cot_max
             if args.vgrf_max is not None:
@@ -147,10 +148,10 @@ def main(argv=None):
         return ok, v, cot, first
 
     def confirmed(vec):
-        """Whether ``vec`` walked alone (api.simulate, the XLA step with the recording
-        of check_gait.py and the tests) at the first dt (--confirm first) or at every
-        dt (all) neither falls nor fails the steady test."""
-        for c in cfgs[:1] if args.confirm == "first" else cfgs:
+        """Whether ``vec`` walked alone (api.simulate, the XLA step with the file's own
+        options and the recording of check_gait.py and the tests) at the first dt
+        (--confirm first) or at every dt (all) neither falls nor fails the steady test."""
+        for c in alone_cfgs[:1] if args.confirm == "first" else alone_cfgs:
             res = api.simulate(np.asarray(vec), duration=args.duration, cfg=c, phys=phys,
                                record_every=max(1, int(round(0.002 / c.dt))))
             if res.summary["fell"] or not res.summary["steady"]:
