@@ -24,7 +24,9 @@ eq. (6) is kept:
     vgrf:  sum over loaded feet of (F_z / (m g) - h(tau))^2, tau = time since
            the foot's touchdown / vgrf_stance_s and h the human stance vGRF
            (Fukuchi 2018 mean at 1.2 m/s, a sine series on 0 <= tau <= 1, 0
-           after; :func:`human_vgrf`): tracking the human curve  [BW^2]
+           after; :func:`human_vgrf`): tracking the human curve  [BW^2]; with
+           ``vgrf_late_gain`` g != 1 the squared error of tau >= vgrf_late_from
+           counts g times (a search that must fix the push-off hump first)
 
 The ankle term targets a cause found in the searched gaits: a swing ankle held
 about 20 deg dorsiflexed lands the foot heel-first at 15 deg, and the forefoot then
@@ -65,6 +67,9 @@ class CostConfig:
         the paper's cost); grf_max_bw [BW], min_width [m], ankle_swing_max [rad]
         and vgrf_stance_s (the stance time the human vGRF curve is stretched over
         [s]; 0.66 s, human stance at about 1.3 m/s) set their terms (module doc).
+      vgrf_late_gain, vgrf_late_from: the vgrf term's weight on the late stance,
+        tau >= vgrf_late_from (1: the whole stance alike, the default; 0.5: from
+        mid-stance, where the human push-off hump lies at tau = 0.75).
       shaping_cap, shaping_branches: the cap of the shaping sum and the branches
         it is added to (module doc).
     """
@@ -85,6 +90,8 @@ class CostConfig:
     ankle_swing_max: float = static_field(default=0.0873)  # [rad] 5 deg
     w_vgrf: float = static_field(default=0.0)
     vgrf_stance_s: float = static_field(default=0.66)  # [s]
+    vgrf_late_gain: float = static_field(default=1.0)
+    vgrf_late_from: float = static_field(default=0.5)
     shaping_cap: float = static_field(default=50.0)
     shaping_branches: str = static_field(default="walking")
     v_schedule: tuple = static_field(default=())
@@ -180,8 +187,16 @@ def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: 
     if stance_time is None or swing is None:
         vgrf = jnp.zeros_like(trunk)
     else:
-        err = fz / body_weight - human_vgrf(stance_time / cfg.vgrf_stance_s)
-        vgrf = jnp.sum((1.0 - swing) * err**2)
+        tau = stance_time / cfg.vgrf_stance_s
+        err = fz / body_weight - human_vgrf(tau)
+        if cfg.vgrf_late_gain != 1.0:
+            if not (cfg.vgrf_late_gain >= 0.0 and 0.0 <= cfg.vgrf_late_from <= 1.0):
+                raise ValueError("cost.vgrf_late_gain must be >= 0 and cost.vgrf_late_from "
+                                 f"in [0, 1], got {cfg.vgrf_late_gain}, {cfg.vgrf_late_from}")
+            err2 = jnp.where(tau >= cfg.vgrf_late_from, cfg.vgrf_late_gain, 1.0) * err**2
+        else:
+            err2 = err**2
+        vgrf = jnp.sum((1.0 - swing) * err2)
     return jnp.stack([grf, stop, width, trunk, ankle, vgrf])
 
 

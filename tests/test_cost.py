@@ -178,6 +178,29 @@ def test_vgrf_shaping_tracks_the_human_curve_on_loaded_feet():
     assert float(pen) == pytest.approx(0.18, rel=1e-5)
 
 
+def test_vgrf_late_gain_weights_only_the_late_stance():
+    """vgrf_late_gain multiplies the squared error of feet at tau >= vgrf_late_from and
+    leaves earlier feet (and the default, gain 1) as they were."""
+    bw = 80.0 * 9.81
+    t = jnp.array([0.45, 0.15])  # tau 0.75 and 0.25 of a 0.6 s stance
+    fz = (cost.human_vgrf(t / 0.6) + jnp.array([0.2, 0.3])) * bw
+    kw = dict(swing=jnp.zeros(2), stance_time=t)
+    args = (jnp.zeros(4), jnp.asarray(0.1), jnp.zeros(2), bw)
+    base = cost.CostConfig(w_vgrf=1.0, vgrf_stance_s=0.6)
+    r1 = float(cost.shaping_rates(fz, *args, base, **kw)[5])
+    assert r1 == pytest.approx(0.04 + 0.09, rel=1e-4)
+    late = cost.CostConfig(w_vgrf=1.0, vgrf_stance_s=0.6, vgrf_late_gain=5.0)
+    assert float(cost.shaping_rates(fz, *args, late, **kw)[5]) == pytest.approx(
+        5 * 0.04 + 0.09, rel=1e-4)
+    # from tau 0.2 on both feet count 5 times
+    early = cost.CostConfig(w_vgrf=1.0, vgrf_stance_s=0.6, vgrf_late_gain=5.0,
+                            vgrf_late_from=0.2)
+    assert float(cost.shaping_rates(fz, *args, early, **kw)[5]) == pytest.approx(
+        5 * 0.13, rel=1e-4)
+    with pytest.raises(ValueError, match="vgrf_late"):
+        cost.shaping_rates(fz, *args, cost.CostConfig(vgrf_late_gain=-1.0), **kw)
+
+
 @pytest.mark.parametrize("fell,steady,expect", [(True, False, 200.0 - 10.0),
                                                 (False, False, 100.0 + 0.5 + 3.0),
                                                 (False, True, None)])
