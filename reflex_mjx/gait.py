@@ -563,7 +563,9 @@ def _grf_peaks(curves: dict | None) -> dict:
 # ---------------------------------------------------------------------------
 # phase-normalized curves
 # ---------------------------------------------------------------------------
-def _resample(t, y, a: float, b: float, n: int) -> np.ndarray:
+def resample(t, y, a: float, b: float, n: int) -> np.ndarray:
+    """``y(t)`` at n evenly spaced times from a to b (linear interpolation; y may have
+    trailing axes)."""
     return _interp(a + np.linspace(0.0, 1.0, n) * (b - a), t, y)
 
 
@@ -595,7 +597,7 @@ def stance_phase_curves(record, n: int = 101, threshold: float = FZ_THRESHOLD,
         if t.size:
             st = [x for x, m in zip(st, steady_selection([a for a, _ in st], t[0]),
                                     strict=True) if m]
-        curves = np.array([_resample(t, grf[:, s], a, b, n) for a, b in st])
+        curves = np.array([resample(t, grf[:, s], a, b, n) for a, b in st])
         if curves.size == 0:
             curves = np.full((0, n, 4), np.nan)
         curves[..., :3] /= body_weight
@@ -642,11 +644,11 @@ def gait_cycle_curves(record, n: int = 101, threshold: float = FZ_THRESHOLD) -> 
                                     strict=True) if m]
         d = {"n": len(st), "strides": [(x["hs"], x["end"]) for x in st]}
         ang = gaitlab.clinical_angles(r["qpos"])[:, s] if t.size else np.zeros((0, 4))
-        c = np.array([_resample(t, ang, x["hs"], x["end"], n) for x in st])
+        c = np.array([resample(t, ang, x["hs"], x["end"], n) for x in st])
         d["angles"] = c.mean(0) if len(st) else np.full((n, 4), np.nan)
         d["angles_sd"] = c.std(0) if len(st) else np.full((n, 4), np.nan)
         for key in ("stim", "act"):
-            c = np.array([_resample(t, r[key][:, s], x["hs"], x["end"], n) for x in st])
+            c = np.array([resample(t, r[key][:, s], x["hs"], x["end"], n) for x in st])
             d[key] = c.mean(0) if len(st) else np.full((n, 9), np.nan)
             if key == "stim":
                 d["stim_sd"] = c.std(0) if len(st) else np.full((n, 9), np.nan)

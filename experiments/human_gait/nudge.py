@@ -246,8 +246,12 @@ def main(argv=None):
                "vgrf_rate": float(first["vgrf"][i]), "wall_s": time.time() - t0}
         log.write(json.dumps(row) + "\n")
         log.flush()
+        # the row shows the move taken, else the round's best move that passed every check
+        # (none: every move fell, was unsteady or failed --confirm)
+        what = ("took" if took else "best move (not taken)" if np.isfinite(err[i])
+                else "no move passed; last tried")
         print(f"round {rnd}: {ok.sum()}/{args.n} steady at every dt; "
-              f"{'took' if took else 'kept'} v {np.round(v[:, i], 3)} "
+              f"{what} v {np.round(v[:, i], 3)} "
               f"cot {np.round(cot[:, i], 2)} vgrf {first['vgrf'][i]:.4f}; "
               f"best score {best_err:.4f} "
               f"({time.time() - t0:.0f} s)", flush=True)

@@ -60,7 +60,7 @@ def main(argv=None):
     cols.update({"F_" + m: rec["force"][:, s, mi[m]] for m in MUSCLE_FORCES})
     cols.update({"u_" + m: rec["stim"][:, s, mi[m]] for m in MUSCLE_STIMS})
     n = 21
-    mean = {k: np.mean([gait._resample(t, y, a, b, n) for a, b in st], axis=0)
+    mean = {k: np.mean([gait.resample(t, y, a, b, n) for a, b in st], axis=0)
             for k, y in cols.items()}
     lines = [f"{args.params}, dt {args.dt} s: {len(st)} {args.side} stances after "
              f"{args.skip} s, mean {np.mean([b - a for a, b in st]):.3f} s; "
