@@ -26,7 +26,8 @@ objective only, the walk is unchanged), and --vgrf-max R refuses moves whose rat
 exceeds R at any dt: a nudge towards speed that keeps the force's shape. With
 --confirm a move is taken only after it also walks steadily alone on the XLA step
 (the path of ``reflex-mjx simulate``, check_gait.py and the tests), whose rounding
-differs from the C kernel's.
+differs from the C kernel's; with --confirm-speed its speeds alone also replace the
+batch's in the score (a chaotic gait's speed can differ by some cm/s between the two).
 
     python experiments/human_gait/nudge.py experiments/human_gait/robust_hs10_dt_g97.toml \
         --out /tmp/nudge --v-target 1.3 --sigma 0.01 --n 64 --rounds 20
@@ -69,6 +70,10 @@ def main(argv=None):
                     help="before taking a move, walk it alone on the XLA step "
                          "(api.simulate, as check_gait.py and the tests do) at the first "
                          "dt or at every dt, and take it only if steady there too")
+    ap.add_argument("--confirm-speed", action="store_true",
+                    help="with --confirm: score a move by its speeds walked alone at the "
+                         "confirmed dts (the batch's at the others), and take it only if "
+                         "that score still beats the best")
     ap.add_argument("--confirm-tries", type=int, default=2,
                     help="moves tried alone per round, best first")
     ap.add_argument("--min-gain", type=float, default=0.002, help="[m/s]")
@@ -90,6 +95,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.sigma <= 0 or args.n < 1 or args.rounds < 1 or args.starts < 1:
         ap.error("--sigma, --n, --rounds and --starts must be positive")
+    if args.confirm_speed and args.confirm == "none":
+        ap.error("--confirm-speed needs --confirm first or all")
 
     from reflex_mjx import api, cost, params, population, sim
 
@@ -150,15 +157,25 @@ def main(argv=None):
     def confirmed(vec):
         """Whether ``vec`` walked alone (api.simulate, the XLA step with the file's own
         options and the recording of check_gait.py and the tests) at the first dt
-        (--confirm first) or at every dt (all) neither falls nor fails the steady test."""
-        for c in alone_cfgs[:1] if args.confirm == "first" else alone_cfgs:
+        (--confirm first) or at every dt (all) neither falls nor fails the steady test,
+        and its speeds alone there (NaN at the dts not walked alone)."""
+        v_alone = np.full(len(alone_cfgs), np.nan)
+        key = "v_avg_steady_mps" if args.speed == "steady" else "speed_mps"
+        for j, c in enumerate(alone_cfgs[:1] if args.confirm == "first" else alone_cfgs):
             res = api.simulate(np.asarray(vec), duration=args.duration, cfg=c, phys=phys,
                                record_every=max(1, int(round(0.002 / c.dt))))
             if res.summary["fell"] or not res.summary["steady"]:
                 print(f"   a move steady in the batch is not steady alone at dt {c.dt}",
                       flush=True)
-                return False
-        return True
+                return False, v_alone
+            v_alone[j] = float(np.ravel(res.summary[key])[0])
+        return True, v_alone
+
+    def alone_score(v_col, vgrf, v_alone):
+        """score() of one move with its speeds alone in place of the batch's
+        (--confirm-speed)."""
+        v_col = np.where(np.isfinite(v_alone), v_alone, v_col)
+        return float(score(v_col[:, None], np.asarray([vgrf]))[0])
 
     def score(v, vgrf):
         """Speed error over the dts (--score) plus the weighted vGRF tracking rate."""
@@ -171,6 +188,10 @@ def main(argv=None):
         print("warning: the start is not steady at every dt (and start)", flush=True)
     # a start that fails the rule takes the first move that passes it
     best_err = float(score(v, first["vgrf"])[0]) if ok[0] else math.inf
+    if ok[0] and args.confirm_speed:  # the start's score with its speeds alone
+        good, v_alone = confirmed(best)
+        best_err = alone_score(v[:, 0], first["vgrf"][0], v_alone) if good else math.inf
+        v[:, 0] = np.where(np.isfinite(v_alone), v_alone, v[:, 0])
     print(f"start: v {v[:, 0].round(3)} cot {cot[:, 0].round(2)} vgrf rate "
           f"{first['vgrf'][0]:.4f} score {best_err:.4f}", flush=True)
     log = open(out / "rounds.jsonl", "a")
@@ -228,12 +249,22 @@ def main(argv=None):
             state, _ = es.tell(k_tell, pop, jnp.asarray(fit, jnp.float32), state, es_params)
         err = np.where(ok, err, np.inf)
         i = int(np.argmin(err))
+        passed = args.confirm == "none"  # a move is taken only once it passed --confirm
         for _ in range(args.confirm_tries if args.confirm != "none" else 0):
-            if not err[i] < best_err - args.min_gain or confirmed(vecs[i]):
+            if not err[i] < best_err - args.min_gain:
                 break
-            err[i] = np.inf  # steady in the batch, not when walked alone
+            good, v_alone = confirmed(vecs[i])
+            if good and args.confirm_speed:
+                err[i] = alone_score(v[:, i], first["vgrf"][i], v_alone)
+                v[:, i] = np.where(np.isfinite(v_alone), v_alone, v[:, i])
+                print(f"   alone: v {np.round(v_alone, 3)}, score {err[i]:.4f}", flush=True)
+                good = err[i] < best_err - args.min_gain
+            if good:
+                passed = True
+                break
+            err[i] = np.inf  # steady in the batch, not when walked alone (or slower there)
             i = int(np.argmin(err))
-        took = bool(err[i] < best_err - args.min_gain)
+        took = bool(passed and err[i] < best_err - args.min_gain)
         if took:
             best, best_err = vecs[i], float(err[i])
             params.save(out / "best.toml", best, table, sim_options=opts,
