@@ -192,3 +192,21 @@ def test_the_slope_gaits_walk_steadily_on_their_incline(name, slope):
     s = api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg, phys=phys).summary
     assert not s["fell"] and s["steady"]
     assert 1.25 <= s["speed_mps"][0] <= 1.35
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.00025, 0.000125])
+def test_the_uphill_gait_walks_at_finer_time_steps(dt):
+    """assets/params/walk_1p3_up5.toml holds as the step shrinks: 20 s alone on the +5 %
+    incline, steady, settled speed (eq. 6's v_avg) 1.3 +- 0.05 m/s (measured 2026-12-23:
+    1.263 / 1.282 at 0.25 / 0.125 ms; the 20 s means, start from v_x0 included, 1.243 /
+    1.262)."""
+    import math
+
+    path = params.ASSETS / "params" / "walk_1p3_up5.toml"
+    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
+    phys = sim.default_phys(slope=math.atan(0.05))
+    s = api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg, phys=phys).summary
+    assert not s["fell"] and s["steady"]
+    assert 1.25 <= s["v_avg_steady_mps"][0] <= 1.35
+    assert 1.2 <= s["speed_mps"][0] <= 1.35
