@@ -171,11 +171,11 @@ def main(argv=None):
             v_alone[j] = float(np.ravel(res.summary[key])[0])
         return True, v_alone
 
-    def alone_score(v_col, vgrf, v_alone):
-        """score() of one move with its speeds alone in place of the batch's
-        (--confirm-speed)."""
-        v_col = np.where(np.isfinite(v_alone), v_alone, v_col)
-        return float(score(v_col[:, None], np.asarray([vgrf]))[0])
+    def rescore_alone(v, j, vgrf, v_alone):
+        """--confirm-speed: move j's speeds alone replace the batch's in column j of v
+        (where walked alone); returns its score()."""
+        v[:, j] = np.where(np.isfinite(v_alone), v_alone, v[:, j])
+        return float(score(v[:, j:j + 1], vgrf[j:j + 1])[0])
 
     def score(v, vgrf):
         """Speed error over the dts (--score) plus the weighted vGRF tracking rate."""
@@ -190,8 +190,8 @@ def main(argv=None):
     best_err = float(score(v, first["vgrf"])[0]) if ok[0] else math.inf
     if ok[0] and args.confirm_speed:  # the start's score with its speeds alone
         good, v_alone = confirmed(best)
-        best_err = alone_score(v[:, 0], first["vgrf"][0], v_alone) if good else math.inf
-        v[:, 0] = np.where(np.isfinite(v_alone), v_alone, v[:, 0])
+        best_err = rescore_alone(v, 0, first["vgrf"], v_alone)
+        best_err = best_err if good else math.inf
     print(f"start: v {v[:, 0].round(3)} cot {cot[:, 0].round(2)} vgrf rate "
           f"{first['vgrf'][0]:.4f} score {best_err:.4f}", flush=True)
     log = open(out / "rounds.jsonl", "a")
@@ -255,8 +255,7 @@ def main(argv=None):
                 break
             good, v_alone = confirmed(vecs[i])
             if good and args.confirm_speed:
-                err[i] = alone_score(v[:, i], first["vgrf"][i], v_alone)
-                v[:, i] = np.where(np.isfinite(v_alone), v_alone, v[:, i])
+                err[i] = rescore_alone(v, i, first["vgrf"], v_alone)
                 print(f"   alone: v {np.round(v_alone, 3)}, score {err[i]:.4f}", flush=True)
                 good = err[i] < best_err - args.min_gain
             if good:
