@@ -213,6 +213,16 @@ def test_cache_dir_falls_back_and_keys_on_the_cpu(monkeypatch, tmp_path):
     assert ckernel._cache_key(src, "cc", ()) != key_here
 
 
+def test_cpu_name_reads_the_model_and_falls_back_to_the_machine(monkeypatch):
+    import platform
+
+    name = ckernel.cpu_name()
+    assert isinstance(name, str) and name
+    assert name in ckernel.host_id().split("\0") or name == platform.machine()
+    monkeypatch.setattr(ckernel, "_cpuinfo", lambda keys: [])  # no /proc/cpuinfo
+    assert ckernel.cpu_name() == platform.machine()
+
+
 def test_gcc_only_flags_go_to_gcc_alone(tmp_path):
     """The register-allocator flags are GCC's; another compiler (clang, the cc of
     macOS) gets the portable flags only."""

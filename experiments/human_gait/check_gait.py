@@ -63,11 +63,14 @@ def main(argv=None):
 
 
 def append_row(path, row):
-    """Append one JSON line to ``path`` (nothing when path is None): a run that stops
+    """Append one JSON line to ``path`` (nothing when path is None), with the CPU it
+    was computed on (the walks' float rounding depends on it): a run that stops
     keeps every row written before it."""
     if path:
+        from reflex_mjx.kernels import c as ckernel
+
         with open(path, "a") as f:
-            f.write(json.dumps(row) + "\n")
+            f.write(json.dumps({**row, "cpu": ckernel.cpu_name()}) + "\n")
 
 
 if __name__ == "__main__":

@@ -548,22 +548,36 @@ def cache_dir() -> Path:
     return cache.cache_dir("ckernel")
 
 
+def _cpuinfo(keys: tuple[str, ...]) -> list[str]:
+    """The first value of each of ``keys`` in /proc/cpuinfo that it has (none
+    where the file cannot be read)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            info = f.read()
+    except OSError:
+        return []
+    found = []
+    for key in keys:
+        for line in info.splitlines():
+            if line.startswith(key):
+                found.append(line.split(":", 1)[1].strip())
+                break
+    return found
+
+
 def host_id() -> str:
     """The CPU that ``-march=native`` compiles for (machine, model and feature
     flags): part of the cache key, so that a home directory shared by machines
     with different CPUs never hands one a library built for another."""
-    parts = [platform.machine(), platform.processor()]
-    try:
-        with open("/proc/cpuinfo") as f:
-            info = f.read()
-        for key in ("model name", "flags"):
-            for line in info.splitlines():
-                if line.startswith(key):
-                    parts.append(line.split(":", 1)[1].strip())
-                    break
-    except OSError:
-        pass
-    return "\0".join(parts)
+    return "\0".join([platform.machine(), platform.processor(),
+                      *_cpuinfo(("model name", "flags"))])
+
+
+def cpu_name() -> str:
+    """The CPU model this process runs on (/proc/cpuinfo's model name, else the
+    machine type). Float results of a step depend on it (vector widths, fused
+    multiply-adds), so records of walks name it."""
+    return (_cpuinfo(("model name",)) or [platform.machine()])[0]
 
 
 _LIBS: dict = {}
