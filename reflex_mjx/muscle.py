@@ -316,25 +316,38 @@ def with_updates(mp: MuscleParams, **kw) -> MuscleParams:
 N_BISECT = 20  # bisection steps of the backward-Euler CE update (bracket / 2^20)
 
 
+def ce_residual(l: Array, act: Array, l_ce: Array, l_mtu: Array, mp: MuscleParams,
+                mopts: MuscleOptions, dt: float) -> Array:
+    """Backward-Euler residual of the CE length, l - l_ce - dt v_ce(act, l, l_mtu) [m]:
+    zero at the update :func:`ce_backward_euler` returns."""
+    return l - l_ce - dt * mtu_state_derivative(act, l, l_mtu, mp, mopts).v_ce
+
+
+def ce_bracket(l_ce: Array, mp: MuscleParams, mopts: MuscleOptions, dt: float
+               ) -> tuple[Array, Array]:
+    """The CE lengths a step of dt reaches at the low and the high v clip [m]: the
+    bracket of :func:`ce_residual`'s root (residual <= 0 at the first, >= 0 at the
+    second unless v_ce sits at that clip)."""
+    lo, hi = mopts.v_norm_clip
+    return l_ce + dt * lo * mp.v_max * mp.l_opt, l_ce + dt * hi * mp.v_max * mp.l_opt
+
+
 def ce_backward_euler(act: Array, l_ce: Array, l_mtu: Array, mp: MuscleParams,
                        mopts: MuscleOptions, dt: float) -> Array:
     """Backward-Euler CE length: l' solving l' = l_ce + dt v_ce(act, l', l_mtu),
     elementwise (2, 9) [m] (the gradient studies' stiff-stable update; the
     simulator's step is explicit, :func:`step`).
 
-    The root is bracketed by the v clip, l_ce + dt [lo, hi] v_max l_opt, and
-    found by bisection without gradient; one Newton step on the differentiable
+    The root of :func:`ce_residual` is bracketed by the v clip (:func:`ce_bracket`)
+    and found by bisection without gradient; one Newton step on the differentiable
     residual then gives the implicit-function derivative
     dl'/dtheta = -(dg/dtheta) / (1 - dt dv/dl') (denominator floored at 0.5).
     """
-    lo, hi = mopts.v_norm_clip
-
     def resid(l, act, l_ce, l_mtu, mp):
-        return l - l_ce - dt * mtu_state_derivative(act, l, l_mtu, mp, mopts).v_ce
+        return ce_residual(l, act, l_ce, l_mtu, mp, mopts, dt)
 
     c = jax.lax.stop_gradient((act, l_ce, l_mtu, mp))
-    a = c[1] + dt * lo * c[3].v_max * c[3].l_opt  # resid <= 0
-    b = c[1] + dt * hi * c[3].v_max * c[3].l_opt  # resid >= 0
+    a, b = ce_bracket(c[1], c[3], mopts, dt)  # resid <= 0 at a, >= 0 at b
 
     def bisect(_, ab):
         a, b = ab

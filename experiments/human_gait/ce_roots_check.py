@@ -47,25 +47,19 @@ def main(argv=None):
     n = sim.n_steps_for(args.duration, dt)
     run = jax.jit(lambda: jax.lax.scan(body, sim.init_state(env, vec, phys), None, length=n)[1])
     act, l_ce, l_mtu, alive = (np.asarray(x) for x in jax.device_get(run()))
-    lo, hi = mo.v_norm_clip
     frac = jnp.linspace(0.0, 1.0, args.grid)
 
-    @jax.jit
     def sign_changes(a, l, lm):
-        a0 = l + dt * lo * mp.v_max * mp.l_opt
-        b0 = l + dt * hi * mp.v_max * mp.l_opt
-        grid = a0[None] + frac[:, None, None] * (b0 - a0)[None]
-        r = jax.vmap(lambda x: x - l - dt * muscle.mtu_state_derivative(a, x, lm, mp, mo).v_ce)(grid)
+        lo, hi = muscle.ce_bracket(l, mp, mo, dt)
+        grid = lo[None] + frac[:, None, None] * (hi - lo)[None]
+        r = jax.vmap(lambda x: muscle.ce_residual(x, a, l, lm, mp, mo, dt))(grid)
         flips = jnp.sum(jnp.abs(jnp.diff(jnp.sign(r), axis=0)) > 1, axis=0)
-        return flips, (r[0] > 0) | (r[-1] < 0)
+        return flips > 1, (r[0] > 0) | (r[-1] < 0)
 
-    multi = np.zeros((2, constants.N_MUSCLES_PER_LEG), int)
-    no_root = np.zeros_like(multi)
-    states = [k for k in range(int(args.skip / dt), n, args.every) if alive[k] > 0.5]
-    for k in states:
-        flips, outside = jax.device_get(sign_changes(act[k], l_ce[k], l_mtu[k]))
-        multi += flips > 1
-        no_root += outside
+    states = np.array([k for k in range(int(args.skip / dt), n, args.every) if alive[k] > 0.5])
+    many, outside = jax.device_get(jax.jit(jax.vmap(sign_changes))(
+        act[states], l_ce[states], l_mtu[states]))
+    multi, no_root = np.sum(many, axis=0), np.sum(outside, axis=0)
     print(f"{args.params} dt {dt}: {len(states)} states x {multi.size} muscles")
     for i, side in enumerate(constants.SIDES):
         for label, table in (("more than one root", multi), ("no root in the bracket", no_root)):
