@@ -177,6 +177,17 @@ def test_the_0p8_gait_walks_steadily_at_its_speed(dt):
     assert s["speed_mps"][0] < 0.9
 
 
+def _walk_on_incline(name, slope, dt):
+    """Summary of assets/params/NAME walked alone for 20 s on a constant incline
+    (rise over run) from the start, with the file's model options."""
+    import math
+
+    path = params.ASSETS / "params" / name
+    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
+    phys = sim.default_phys(slope=math.atan(slope))
+    return api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg, phys=phys).summary
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name,slope,speed", [("walk_1p3_up5.toml", 0.05, (1.25, 1.35)),
                                               ("walk_1p3_down5.toml", -0.05, (1.05, 1.25))])
@@ -186,12 +197,7 @@ def test_the_slope_gaits_walk_steadily_on_their_incline(name, slope, speed):
     test. Forward speed: up5 1.3 +- 0.05 m/s; down5 walks 20 cm/s slower at 0.5 ms than
     at the finer steps (measured 2026-12-23: 20 s mean 1.136 m/s; 1.338 / 1.347 at 0.25 /
     0.125 ms, test below)."""
-    import math
-
-    path = params.ASSETS / "params" / name
-    cfg = sim.with_options(FUSED, dt=0.0005, **params.load_sim_options(path))
-    phys = sim.default_phys(slope=math.atan(slope))
-    s = api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg, phys=phys).summary
+    s = _walk_on_incline(name, slope, 0.0005)
     assert not s["fell"] and s["steady"]
     assert speed[0] <= s["speed_mps"][0] <= speed[1]
 
@@ -207,12 +213,7 @@ def test_the_slope_gaits_walk_at_finer_time_steps(dt, name, slope, v_avg, mean):
     in the ranges given. Measured 2026-12-23 at 0.25 / 0.125 ms: up5 v_avg 1.263 / 1.282,
     mean 1.243 / 1.262; down5 v_avg 1.362 / 1.376, mean 1.338 / 1.347 (its settled speed
     is over 1.35 m/s)."""
-    import math
-
-    path = params.ASSETS / "params" / name
-    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
-    phys = sim.default_phys(slope=math.atan(slope))
-    s = api.simulate(str(path), duration=20.0, record_every=0, cfg=cfg, phys=phys).summary
+    s = _walk_on_incline(name, slope, dt)
     assert not s["fell"] and s["steady"]
     assert v_avg[0] <= s["v_avg_steady_mps"][0] <= v_avg[1]
     assert mean[0] <= s["speed_mps"][0] <= mean[1]
