@@ -465,7 +465,26 @@ def compare(ad: np.ndarray, fd: np.ndarray, scale: np.ndarray, y: np.ndarray,
 # ---------------------------------------------------------------------------
 # warm-up rollout with a per-step trace
 # ---------------------------------------------------------------------------
-N_MODE = 14 + 2 * 2 * constants.N_MUSCLES_PER_LEG  # columns of the mode signature
+_NM = 2 * constants.N_MUSCLES_PER_LEG
+# column ranges of the mode signature (:func:`trace_steps`), in order
+MODE_SLICES = {"stick": slice(0, 8), "stance": slice(8, 10), "double_support": slice(10, 12),
+               "feet_loaded": slice(12, 14), "muscle_branch": slice(14, 14 + _NM),
+               "stim_clip": slice(14 + _NM, 14 + 2 * _NM)}
+N_MODE = 14 + 2 * _NM  # columns of the mode signature
+# bit k of a muscle's branch code (:func:`_muscle_modes`) is set when ...
+MUSCLE_BRANCH_BITS = ("f_v_above_1", "f_v_beyond_n_ecc", "v_at_low_clip", "v_at_high_clip",
+                      "tendon_taut", "pe_active", "be_active")
+
+
+def mode_fields(mode: np.ndarray) -> dict[str, np.ndarray]:
+    """The mode signature (..., N_MODE) split into its named columns (MODE_SLICES), and
+    each branch bit of MUSCLE_BRANCH_BITS as its own (..., 18) 0/1 array; muscles in the
+    order left/right x constants.MUSCLE_INDEX."""
+    mode = np.asarray(mode)
+    out = {k: mode[..., sl] for k, sl in MODE_SLICES.items()}
+    code = out["muscle_branch"].astype(int)
+    out.update({b: (code >> k) & 1 for k, b in enumerate(MUSCLE_BRANCH_BITS)})
+    return out
 
 
 def _muscle_modes(env: sim.Env, phys: sim.PhysParams, s: sim.SimState, stim: Array
@@ -480,7 +499,7 @@ def _muscle_modes(env: sim.Env, phys: sim.PhysParams, s: sim.SimState, stim: Arr
     vn = mo.v_ce / (mp.v_max * mp.l_opt)
     lo, hi = env.cfg.muscle.v_norm_clip
     b = [(mo.f_v > 1.0), (mo.f_v > muscle.N_ECC), (vn <= lo), (vn >= hi), (mo.force > 0),
-         (mo.l_ce_norm > 1.0), (mo.l_ce_norm < 1.0 - muscle.W)]
+         (mo.l_ce_norm > 1.0), (mo.l_ce_norm < 1.0 - muscle.W)]  # MUSCLE_BRANCH_BITS
     code = sum(x.astype(vn.dtype) * 2.0**k for k, x in enumerate(b))
     clip = (stim <= 0.01).astype(vn.dtype) + 2.0 * (stim >= 1.0)
     return jnp.concatenate([code.reshape(-1), clip.reshape(-1)])

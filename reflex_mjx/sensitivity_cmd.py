@@ -320,13 +320,14 @@ def _run_fd(w_main: _Walker, base_cfg, vec, chunk, n_warm, n_h, tr_main, from_in
     if k0 is None:
         k0, note = n_warm * chunk, "no switch-free window found; horizon start"
     _, _, kept = w0.rollout(k0 // chunk, keep=(k0 // chunk,))
-    m = tr["mode"][k0]
+    m = sens.mode_fields(tr["mode"][k0])
     log(f"FD window at t = {k0 * dt:.3f} s, {n_win} steps, exact law; {note}")
     win = _fd_check(w0, kept[k0 // chunk], n_win, rel_step, mode, 0, from_init and k0 == 0)
     win.update({"t_start_s": k0 * dt, "width": 0.0, "selection": note,
-                "stick_points": int(m[:8].sum()), "stance": m[8:10].tolist(),
-                "double_support": m[10:12].tolist(), "feet_loaded": m[12:14].tolist(),
-                "muscles_at_min_stim": int(np.sum(m[14 + 18:] == 1))})
+                "stick_points": int(m["stick"].sum()), "stance": m["stance"].tolist(),
+                "double_support": m["double_support"].tolist(),
+                "feet_loaded": m["feet_loaded"].tolist(),
+                "muscles_at_min_stim": int(np.sum(m["stim_clip"] == 1))})
     res["window_exact"] = win
     for o, e in win["errors"].items():
         log(f"  window {o:14s} max {e['max_rel']:.2e}  median {e['median_rel']:.2e}  "

@@ -358,3 +358,29 @@ def test_fd_agreement_switch_free_window():
         # the FD step may still sit on a kink (a prestimulation on the 0.01
         # clip of the nominal table): reported, not part of the bound
         assert len(e["kink_params"]) <= 3, e["kink_params"]
+
+
+def test_mode_fields_names_every_column_of_the_trace():
+    """sensitivity.mode_fields: the named column ranges tile the mode signature, and
+    the branch bits decode a muscle's code (bit k <-> MUSCLE_BRANCH_BITS[k]) and are read
+    from a real trace: a walker's stance flags and loaded feet are 0/1."""
+    sl = sorted(sensitivity.MODE_SLICES.values(), key=lambda s: s.start)
+    assert sl[0].start == 0 and sl[-1].stop == sensitivity.N_MODE
+    assert all(a.stop == b.start for a, b in zip(sl, sl[1:]))
+    mode = np.zeros((3, sensitivity.N_MODE))
+    br = sensitivity.MODE_SLICES["muscle_branch"]
+    mode[1, br.start + 4] = 2**2 + 2**4   # left muscle 4: v at its low clip, tendon taut
+    mode[2, br.stop - 1] = 2**3           # right muscle 8: v at its high clip
+    m = sensitivity.mode_fields(mode)
+    assert m["v_at_low_clip"].sum() == 1 and m["v_at_low_clip"][1, 4] == 1
+    assert m["tendon_taut"][1, 4] == 1 and m["tendon_taut"].sum() == 1
+    assert m["v_at_high_clip"][2, -1] == 1 and m["v_at_high_clip"].sum() == 1
+    assert m["pe_active"].sum() == 0
+    w = sensitivity_cmd._Walker(sim.SimConfig(), params.load(
+        params.ASSETS / "params" / "walk_1p3.toml"), chunk=10)
+    _, tr, _ = w.rollout(20)  # 0.1 s
+    f = sensitivity.mode_fields(tr["mode"])
+    assert f["stance"].shape == (200, 2) and set(np.unique(f["stance"])) <= {0.0, 1.0}
+    r = constants.SIDES.index("r")  # the right foot starts in stance
+    assert f["feet_loaded"][:, r].min() == 1.0 and f["feet_loaded"][:, 1 - r].max() == 0.0
+    assert f["stance"][:, r].min() == 1.0

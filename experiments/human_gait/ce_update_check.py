@@ -62,9 +62,9 @@ def main(argv=None):
             o, mode, alive = jax.device_get(jax.jit(run)(vec))
             k0 = int(round(3.0 / dt))
             keep = np.asarray(alive)[k0:] > 0.5
-            code = np.asarray(mode)[k0:][keep][:, 14:14 + 2 * len(names)].astype(int)
-            at_clip = ((code >> 2) & 1) | ((code >> 3) & 1)  # v at its low / high clip
-            frac = at_clip.mean(0) if len(code) else np.zeros(2 * len(names))
+            m = sensitivity.mode_fields(np.asarray(mode)[k0:][keep])
+            at_clip = m["v_at_low_clip"] | m["v_at_high_clip"]
+            frac = at_clip.mean(0) if len(at_clip) else np.zeros(2 * len(names))
             row = {"params": args.params, "dt": dt, "update": update, "slope": args.slope,
                    "fell": bool(o["fell"]), "t_walk": round(float(o["t_walk"]), 3),
                    "steady": bool(o["steady"]), "v_avg_mps": round(float(o["v_avg"][0]), 4),
