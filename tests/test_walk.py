@@ -152,15 +152,16 @@ def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
 @pytest.mark.parametrize("dt", [0.0005, 0.00025, 0.000125])
 def test_the_1p6_gait_walks_steadily_at_its_speed(dt):
     """assets/params/walk_1p6.toml: 20 s alone, steady by the paper's test, settled at
-    1.6 +- 0.05 m/s by eq. 6's v_avg and by the stride speed at 0.25 and 0.125 ms
-    (measured 2026-12-21 on the XLA step at 0.25 ms: 1.586 / 1.577 m/s). Stated miss: at
-    the default 0.5 ms, which runs this model 5 % slow (benchmarks/RESULTS.md, "The time
-    step of the gait shipped"), it settles at 1.521 / 1.516 m/s, so there the bound is
-    1.50 m/s."""
+    1.6 +- 0.05 m/s by eq. 6's v_avg and by the stride speed at every step (measured
+    2026-12-23 on the XLA step at 0.5 / 0.25 / 0.125 ms: v_avg 1.560 / 1.562 / 1.586,
+    strides 1.5500 / 1.5531 / 1.5766 m/s; the gait shipped before it settled at 1.521 /
+    1.516 m/s at 0.5 ms, now experiments/speeds/walk_1p6_1221.toml). The 0.5 ms stride
+    speed sits on the 1.55 bound: the gait is at the edge of its speed range there
+    (experiments/README.md). The 20 s mean (1.52-1.54 m/s) includes the first seconds from
+    v_x0 = 1.34 m/s, so it is not held to the band."""
     s, stride = _walk_speed_gait("walk_1p6.toml", dt)
-    lo = 1.50 if dt == 0.0005 else 1.55
-    assert lo <= s["v_avg_steady_mps"][0] <= 1.65
-    assert lo <= stride <= 1.65
+    assert 1.55 <= s["v_avg_steady_mps"][0] <= 1.65
+    assert 1.55 <= stride <= 1.65
 
 
 @pytest.mark.slow
