@@ -60,7 +60,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reflex_mjx import constants, joints, muscle, sim
+from reflex_mjx import constants, muscle, sim
 from reflex_mjx.types import Array, static_field, struct
 
 OUTCOMES = ("speed", "cot", "peak_grf", "lat_excursion", "cost")
@@ -115,8 +115,7 @@ def step(env: sim.Env, pvec: Array, phys: sim.PhysParams, s: sim.SimState,
     if not implicit_muscle:
         return s2, out
     mp = phys.muscle
-    q = s.data.qpos[constants.QPOS_HINGE0:].reshape(2, constants.N_LEG_JOINTS)
-    l_mtu, _ = muscle.mtu_length_and_arms(joints.to_paper_angles(q), mp)
+    l_mtu = sim.mtu_lengths(s.data, mp)
     l_ce = muscle.ce_backward_euler(s.muscle.act, s.muscle.l_ce, l_mtu, mp, env.cfg.muscle,
                               env.cfg.dt)
     l_ce = jnp.where(s2.alive > 0.5, l_ce, s2.muscle.l_ce)
@@ -493,8 +492,7 @@ def _muscle_modes(env: sim.Env, phys: sim.PhysParams, s: sim.SimState, stim: Arr
     start of a step: f_v branch (concentric / eccentric / beyond N), v clip
     low / high, tendon taut, PE and BE active; and (2, 9) stimulation clip."""
     mp = phys.muscle
-    q = s.data.qpos[constants.QPOS_HINGE0:].reshape(2, constants.N_LEG_JOINTS)
-    l_mtu, _ = muscle.mtu_length_and_arms(joints.to_paper_angles(q), mp)
+    l_mtu = sim.mtu_lengths(s.data, mp)
     mo = muscle.mtu_state_derivative(s.muscle.act, s.muscle.l_ce, l_mtu, mp, env.cfg.muscle)
     vn = mo.v_ce / (mp.v_max * mp.l_opt)
     lo, hi = env.cfg.muscle.v_norm_clip

@@ -256,6 +256,12 @@ def _push(push: Array, f: Array, com: Array, t: Array) -> tuple[Array, Array]:
     return force, jnp.concatenate([push[:5], c0, mx[None], push[8:]])
 
 
+def mtu_lengths(d: mjx.Data, mp: muscle.MuscleParams) -> Array:
+    """(2, 9) muscle-tendon lengths [m] at the joint angles of ``d``."""
+    q = d.qpos[constants.QPOS_HINGE0:].reshape(2, constants.N_LEG_JOINTS)
+    return muscle.mtu_length_and_arms(joints.to_paper_angles(q), mp)[0]
+
+
 def _leg_angles(d: mjx.Data):
     q = d.qpos[constants.QPOS_HINGE0:].reshape(2, 4)
     qd = d.qvel[constants.QVEL_HINGE0:].reshape(2, 4)

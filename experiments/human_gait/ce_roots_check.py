@@ -30,7 +30,7 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from reflex_mjx import constants, joints, muscle, params, sim
+    from reflex_mjx import constants, muscle, params, sim
 
     vec = jnp.asarray(params.load(args.params))
     phys = sim.default_phys()
@@ -40,8 +40,7 @@ def main(argv=None):
     mp, mo, dt = phys.muscle, cfg.muscle, args.dt
 
     def body(s, _):
-        q = s.data.qpos[constants.QPOS_HINGE0:].reshape(2, constants.N_LEG_JOINTS)
-        l_mtu, _ = muscle.mtu_length_and_arms(joints.to_paper_angles(q), mp)
+        l_mtu = sim.mtu_lengths(s.data, mp)
         return sim.step(env, vec, phys, s)[0], (s.muscle.act, s.muscle.l_ce, l_mtu, s.alive)
 
     n = sim.n_steps_for(args.duration, dt)
