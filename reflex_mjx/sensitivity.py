@@ -469,7 +469,7 @@ _NM = 2 * constants.N_MUSCLES_PER_LEG
 MODE_SLICES = {"stick": slice(0, 8), "stance": slice(8, 10), "double_support": slice(10, 12),
                "feet_loaded": slice(12, 14), "muscle_branch": slice(14, 14 + _NM),
                "stim_clip": slice(14 + _NM, 14 + 2 * _NM)}
-N_MODE = 14 + 2 * _NM  # columns of the mode signature
+N_MODE = MODE_SLICES["stim_clip"].stop  # columns of the mode signature
 # bit k of a muscle's branch code (:func:`_muscle_modes`) is set when ...
 MUSCLE_BRANCH_BITS = ("f_v_above_1", "f_v_beyond_n_ecc", "v_at_low_clip", "v_at_high_clip",
                       "tendon_taut", "pe_active", "be_active")
