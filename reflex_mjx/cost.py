@@ -28,6 +28,16 @@ eq. (6) is kept:
            ``vgrf_late_gain`` g != 1 the squared error of tau >= vgrf_late_from
            counts g times (a search that must fix the push-off hump first)
 
+Cadence band (not in SG2013; ``w_cadence`` 0 by default): the steady branch adds
+
+    w_cadence * (max(0, cadence - cadence_max) + max(0, cadence_min - cadence))
+
+with cadence = 60 n_strikes / t_walk [steps/min], the heel strikes of both legs over the
+whole walk (start included). It is computed from the rollout's summary, not in the step,
+so the step kernels are the same with it. A search that makes a gait faster tends to do
+it by stepping faster (the issue-21 band is 100-120 steps/min); the term asks for longer
+steps instead.
+
 The ankle term targets a cause found in the searched gaits: a swing ankle held
 about 20 deg dorsiflexed lands the foot heel-first at 15 deg, and the forefoot then
 slaps down at about 10 % of stance (human: about 0 deg at heel strike). The
@@ -72,6 +82,8 @@ class CostConfig:
         mid-stance, where the human push-off hump lies at tau = 0.75).
       shaping_cap, shaping_branches: the cap of the shaping sum and the branches
         it is added to (module doc).
+      w_cadence [min/step], cadence_min, cadence_max [steps/min]: the cadence band
+        term of the steady branch (module doc; 0: off).
     """
 
     c1: float = static_field(default=10.0)
@@ -95,6 +107,22 @@ class CostConfig:
     shaping_cap: float = static_field(default=50.0)
     shaping_branches: str = static_field(default="walking")
     v_schedule: tuple = static_field(default=())
+    w_cadence: float = static_field(default=0.0)
+    cadence_min: float = static_field(default=100.0)
+    cadence_max: float = static_field(default=120.0)
+
+
+def cadence_penalty(n_strikes: Array, t_walk: Array, cfg: CostConfig = CostConfig()
+                    ) -> tuple[Array, Array]:
+    """(penalty, cadence [steps/min]) of the cadence band term (module doc)."""
+    if not (cfg.w_cadence >= 0.0 and 0.0 <= cfg.cadence_min <= cfg.cadence_max):
+        raise ValueError("cost.w_cadence must be >= 0 and 0 <= cost.cadence_min <= "
+                         f"cost.cadence_max, got {cfg.w_cadence}, {cfg.cadence_min}, "
+                         f"{cfg.cadence_max}")
+    cad = 60.0 * n_strikes / jnp.maximum(t_walk, 1e-3)
+    out = (jnp.maximum(cad - cfg.cadence_max, 0.0)
+           + jnp.maximum(cfg.cadence_min - cad, 0.0))
+    return cfg.w_cadence * out, cad
 
 
 def check_schedule(schedule) -> tuple:
@@ -225,7 +253,8 @@ def cost_of_transport(energy: Array, mass: float, distance: Array,
 def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Array,
           energy: Array, distance: Array, mass: float, cfg: CostConfig = CostConfig(),
           displacement: Array | None = None, shaping: Array | None = None,
-          v_err: Array | None = None) -> tuple[Array, dict]:
+          v_err: Array | None = None, cadence_pen: Array | None = None
+          ) -> tuple[Array, dict]:
     """Eq. (6) from rollout summaries.
 
     Args:
@@ -239,6 +268,8 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
         steady and non-steady branches; None = 0.
       v_err: () the speed error of the steady branch [m/s] where a schedule
         gives it (:func:`schedule_error`); None: |v_avg - v_target|.
+      cadence_pen: () the cadence band term (:func:`cadence_penalty`), added to the
+        steady branch; None = 0.
 
     Returns:
       (J, terms) with the branch values in ``terms``.
@@ -264,6 +295,8 @@ def total(fell: Array, t_walk: Array, steady: Array, d_steady: Array, v_avg: Arr
                          "(walking, steady)")
     j_unsteady = cfg.c_l + d_steady + (pen if cfg.shaping_branches == "walking" else 0.0)
     j_steady = cfg.c1 * v_err + cfg.c2 * c_e + pen
+    if cadence_pen is not None:
+        j_steady = j_steady + cadence_pen
     j = jnp.where(fell, j_fall, jnp.where(steady, j_steady, j_unsteady))
     j = jnp.where(jnp.isfinite(j), j, 2.0 * cfg.c_l)
     return j, {"cot": c_e, "v_err": v_err, "shaping": jnp.asarray(pen, j.dtype)}

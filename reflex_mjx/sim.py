@@ -725,9 +725,12 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
                if cost.shaping_enabled(cfg.cost) else None)
     v_err = (cost.schedule_error(s.marks, com[0], t_walk, cfg.cost.v_schedule)
              if cfg.cost.v_schedule else None)
+    cad_pen, cadence = (cost.cadence_penalty(st.n_strikes.astype(t_walk.dtype), t_walk,
+                                             cfg.cost)
+                        if cfg.cost.w_cadence else (None, None))
     j, terms = cost.total(fell, t_walk, steady_ok, d_rep, v_avg, s.energy, dist,
                           env.spec.total_mass, cfg.cost, displacement=disp,
-                          shaping=shaping, v_err=v_err)
+                          shaping=shaping, v_err=v_err, cadence_pen=cad_pen)
     return {
         "fell": fell,
         "fall_time_s": jnp.where(fell, t_walk, jnp.nan),
@@ -747,6 +750,7 @@ def summarize(env: Env, s: SimState, duration: float) -> dict:
         "shaping_means": s.shaping / jnp.maximum(t_walk, 1e-3),
         **(_push_outcomes(s, steady_ok) if cfg.pushes else {}),
         **({"schedule_speed_error_mps": terms["v_err"]} if cfg.cost.v_schedule else {}),
+        **({"cadence_spm": cadence} if cfg.cost.w_cadence else {}),
     }
 
 

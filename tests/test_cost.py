@@ -223,3 +223,27 @@ def test_shaping_on_the_steady_branch_only():
     assert float(j) == pytest.approx(100.5, rel=1e-6)
     with pytest.raises(ValueError, match="shaping_branches"):
         cost.total(*args[:-1], cost.CostConfig(shaping_branches="x"), shaping=F32(3.0))
+
+
+def test_cadence_band_term():
+    """0 inside [cadence_min, cadence_max], w_cadence per step/min outside, on the
+    steady branch alone; a bad band is one clear error."""
+    cfg = cost.CostConfig(w_cadence=2.0, cadence_min=100.0, cadence_max=120.0)
+    for n, t, want in [(36, 20.0, 0.0), (40, 20.0, 0.0), (42, 20.0, 2.0 * 6.0),
+                       (30, 20.0, 2.0 * 10.0)]:
+        pen, cad = cost.cadence_penalty(F32(n), F32(t), cfg)
+        assert float(cad) == pytest.approx(60.0 * n / t, rel=1e-6)
+        assert float(pen) == pytest.approx(want, rel=1e-5, abs=1e-6)
+    pen = F32(12.0)
+    args = (F32(20.0), jnp.asarray(True), F32(0.02), jnp.asarray((1.3, 0.0), F32),
+            F32(8000.0), F32(26.0), 80.0, cfg)
+    plain, _ = cost.total(jnp.asarray(False), *args)
+    with_pen, _ = cost.total(jnp.asarray(False), *args, cadence_pen=pen)
+    assert float(with_pen) == pytest.approx(float(plain) + 12.0, rel=1e-6)
+    fall_args = (F32(10.0),) + args[1:]
+    fell, _ = cost.total(jnp.asarray(True), *fall_args)
+    fell_pen, _ = cost.total(jnp.asarray(True), *fall_args, cadence_pen=pen)
+    assert float(fell_pen) == float(fell)
+    with pytest.raises(ValueError, match="cadence"):
+        cost.cadence_penalty(F32(40), F32(20.0), cost.CostConfig(w_cadence=1.0,
+                                                                  cadence_min=130.0))
