@@ -36,7 +36,7 @@ def test_shipped_parameters_walk_20_s_steadily_at_1p3():
 @pytest.mark.parametrize("path, n, kernels, min_steady", [
     (TIGHTROPE, 4, ("off",), 4),
     # measured 2026-12-21: 8 of 8 walk and are steady on both paths (the gait shipped
-    # before it: 8 and 7 steady; walk_1p3_s2: 4 and 7)
+    # before it: 8 and 7 steady; walk_1p3_s2 as it was until 2026-12-23: 4 and 7)
     (WALK, 8, ("auto", "off"), 6)])
 def test_gait_survives_perturbed_initial_states(path, n, kernels, min_steady):
     """Walking is a property of the gait, not of float rounding: every one of n walkers
@@ -146,6 +146,20 @@ def test_the_1p0_gait_walks_steadily_at_its_speed(dt):
     assert 0.95 <= s["v_avg_steady_mps"][0] <= 1.05
     assert 0.95 <= stride <= 1.05
     assert s["speed_mps"][0] < 1.1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.0005, 0.00025, 0.000125])
+def test_the_1p3_speed_gait_walks_steadily_at_its_speed(dt):
+    """assets/params/walk_1p3_s2.toml, the speed set's 1.3 m/s gait: 20 s alone, steady by
+    the paper's test, at 1.3 +- 0.05 m/s by eq. 6's v_avg, the stride speed and the 20 s
+    mean at every step (measured 2026-12-23 on the XLA step at 0.5 / 0.25 / 0.125 ms:
+    v_avg 1.312 / 1.348 / 1.340, strides 1.305 / 1.340 / 1.335, 20 s means 1.296 / 1.326 /
+    1.321 m/s). walk_1p3.toml, the human-like gait, walks 1.19 m/s at 0.5 ms."""
+    s, stride = _walk_speed_gait("walk_1p3_s2.toml", dt)
+    assert 1.25 <= s["v_avg_steady_mps"][0] <= 1.35
+    assert 1.25 <= stride <= 1.35
+    assert 1.25 <= s["speed_mps"][0] <= 1.35
 
 
 @pytest.mark.slow
