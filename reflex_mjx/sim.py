@@ -258,8 +258,7 @@ def _push(push: Array, f: Array, com: Array, t: Array) -> tuple[Array, Array]:
 
 def mtu_lengths(d: mjx.Data, mp: muscle.MuscleParams) -> Array:
     """(2, 9) muscle-tendon lengths [m] at the joint angles of ``d``."""
-    q = d.qpos[constants.QPOS_HINGE0:].reshape(2, constants.N_LEG_JOINTS)
-    return muscle.mtu_length_and_arms(joints.to_paper_angles(q), mp)[0]
+    return muscle.mtu_length_and_arms(_leg_angles(d)[0], mp)[0]
 
 
 def _leg_angles(d: mjx.Data):
