@@ -81,6 +81,9 @@ def summary_to_json(out: dict, duration: float, n_steps: int, dt: float,
         "v_avg_steady_mps": _json_scalar(out["v_avg"]),
         **({"schedule_speed_error_mps": _json_scalar(out["schedule_speed_error_mps"])}
            if "schedule_speed_error_mps" in out else {}),
+        # the cadence band term's whole-walk cadence (cost.w_cadence on)
+        **({"cadence_whole_walk_spm": _json_scalar(out["cadence_spm"])}
+           if "cadence_spm" in out else {}),
     }
 
 

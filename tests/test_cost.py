@@ -247,3 +247,21 @@ def test_cadence_band_term():
     with pytest.raises(ValueError, match="cadence"):
         cost.cadence_penalty(F32(40), F32(20.0), cost.CostConfig(w_cadence=1.0,
                                                                   cadence_min=130.0))
+
+
+def test_summary_json_carries_the_whole_walk_cadence_when_the_term_is_on():
+    """summary.json gets the cadence band term's whole-walk cadence only when the
+    rollout summary has it (cost.w_cadence on); the other keys are unchanged."""
+    from reflex_mjx import api
+
+    out = {"fell": np.asarray(False), "t_walk": F32(20.0), "distance_m": np.zeros(2),
+           "speed_mps": np.zeros(2), "steady": np.asarray(True),
+           "n_steady_steps": np.asarray(6), "n_strikes": np.asarray(40),
+           "d_steady": F32(0.01), "cost": F32(30.0), "energy_J": F32(8000.0),
+           "cot": F32(6.0), "v_avg": np.zeros(2)}
+    plain = api.summary_to_json(out, 20.0, 40000, 0.0005, 1.0)
+    assert "cadence_whole_walk_spm" not in plain
+    with_term = api.summary_to_json({**out, "cadence_spm": F32(120.0)}, 20.0, 40000,
+                                    0.0005, 1.0)
+    assert with_term.pop("cadence_whole_walk_spm") == pytest.approx(120.0)
+    assert with_term == plain
