@@ -18,6 +18,8 @@ eq. (6) is kept:
     grf:   sum over feet of max(0, F_z / (m g) - grf_max_bw)              [BW]
     stop:  sum over joints of the joint-stop torque magnitude |tau_lim|   [N m]
     width: max(0, min_width - lateral ankle gap in the heading frame)     [m]
+           (+ max(0, gap - max_width) where max_width > 0: steps not wider than
+           about max_width, the gap being widest at double support)
     trunk: trunk roll and pitch rates squared                         [rad^2/s^2]
     ankle: sum over swing legs (foot unloaded) of max(0, ankle dorsiflexion
            - ankle_swing_max)                                              [rad]
@@ -74,7 +76,8 @@ class CostConfig:
         segment - v_k| (:func:`schedule_error`; a segment ends at the next t_k or
         at the end of the walk), in place of |v_avg - v_target|.
       w_grf, w_stop, w_width, w_trunk, w_ankle, w_vgrf: search-shaping weights (0:
-        the paper's cost); grf_max_bw [BW], min_width [m], ankle_swing_max [rad]
+        the paper's cost); grf_max_bw [BW], min_width [m], max_width [m] (0: no
+        upper bound, the default), ankle_swing_max [rad]
         and vgrf_stance_s (the stance time the human vGRF curve is stretched over
         [s]; 0.66 s, human stance at about 1.3 m/s) set their terms (module doc).
       vgrf_late_gain, vgrf_late_from: the vgrf term's weight on the late stance,
@@ -97,6 +100,7 @@ class CostConfig:
     w_stop: float = static_field(default=0.0)
     w_width: float = static_field(default=0.0)
     min_width: float = static_field(default=0.05)
+    max_width: float = static_field(default=0.0)  # [m] 0: off
     w_trunk: float = static_field(default=0.0)
     w_ankle: float = static_field(default=0.0)
     ankle_swing_max: float = static_field(default=0.0873)  # [rad] 5 deg
@@ -207,6 +211,11 @@ def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: 
     grf = jnp.sum(jnp.maximum(fz / body_weight - cfg.grf_max_bw, 0.0))
     stop = jnp.sum(stop_torque)
     width = jnp.maximum(cfg.min_width - ankle_gap, 0.0)
+    if cfg.max_width != 0.0:  # a Python branch: the default step is unchanged
+        if not cfg.max_width > cfg.min_width:
+            raise ValueError("cost.max_width must be 0 (off) or above cost.min_width, "
+                             f"got {cfg.max_width} (min_width {cfg.min_width})")
+        width = width + jnp.maximum(ankle_gap - cfg.max_width, 0.0)
     trunk = jnp.sum(trunk_rates**2)
     if dorsiflexion is None or swing is None:
         ankle = jnp.zeros_like(trunk)

@@ -124,6 +124,22 @@ def test_shaping_rates_and_penalty():
     assert cost.shaping_enabled(cfg) and not cost.shaping_enabled(cost.CostConfig())
 
 
+def test_width_shaping_upper_bound():
+    """cost.max_width adds the lateral ankle gap above it to the width rate (0: off,
+    the default); inside [min_width, max_width] the rate is 0; a bound below
+    min_width is one clear error."""
+    bw = 80.0 * 9.81
+    args = (jnp.array([bw, bw]), jnp.zeros(4))
+    for max_w, gap, want in [(0.0, 0.20, 0.0), (0.15, 0.20, 0.05), (0.15, 0.10, 0.0),
+                             (0.15, 0.01, 0.04)]:
+        cfg = cost.CostConfig(w_width=100.0, min_width=0.05, max_width=max_w)
+        r = cost.shaping_rates(*args, jnp.asarray(gap), jnp.zeros(2), bw, cfg)
+        assert float(r[2]) == pytest.approx(want, abs=1e-6), (max_w, gap)
+    with pytest.raises(ValueError, match="max_width"):
+        cost.shaping_rates(*args, jnp.asarray(0.1), jnp.zeros(2), bw,
+                           cost.CostConfig(min_width=0.05, max_width=0.04))
+
+
 def test_ankle_shaping_counts_swing_dorsiflexion_above_the_bound():
     cfg = cost.CostConfig(w_ankle=3.0, ankle_swing_max=0.1)
     bw = 80.0 * 9.81

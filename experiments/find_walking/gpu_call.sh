@@ -39,7 +39,7 @@ while read -r name seed flags; do
       --max-wall-s $wall $flags >> $work/$name.log 2>&1" < /dev/null &
   slot=$((slot + 1))
 done < "$configs"
-sleep 5; echo "$(ps aux | grep -c '[f]ind_walking') searches running"
+sleep 5; echo "$(pgrep -c -f "^python3 [^ ]*find_walking") searches running"
 # find_walking stops itself after WALL_S (a checkpoint at the generation it reached)
 while pgrep -f "find_walking.py|nudge.py|taskset -c" > /dev/null && [ "$SECONDS" -lt $((wall + 40)) ]; do sleep 5; done
 pkill -INT -f find_walking.py; sleep 10
