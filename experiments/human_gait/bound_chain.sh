@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Continuation along narrowing bounds: from a steady gait, one short 20 s stage per bound
+# set (each starts from the last stage's best, moved onto the new bounds), stopping at the
+# first stage with no steady walker. Tests whether a parameter can be walked out of its
+# gait's range at all, and what the gait does on the way (check the ends with check_gait.py).
+#
+#   bash experiments/human_gait/bound_chain.sh OUT START SEED "S0_SOL=0:0.045" "S0_SOL=0:0.035 l_off_TA=0.64:1.2"
+#
+# Every stage is find_walking.py --preset human --stages 20:$GENS --restart none --sigma
+# $SIGMA (defaults 120 and 0.01) plus $EXTRA; CORES (taskset list) pins it. OUT/cK/ holds stage
+# K, OUT/cK.log its log, OUT/chain.log the chain's summary, OUT/end.toml the last steady best.
+set -u
+out=$1; start=$2; seed=$3; shift 3
+mkdir -p "$out"
+pin=(); [ -n "${CORES:-}" ] && pin=(taskset -c "$CORES")
+k=0
+for b in "$@"; do
+  bargs=(); for x in $b; do bargs+=(--bounds "$x"); done
+  echo "== stage $k: $b, from $start" >> "$out/chain.log"
+  # shellcheck disable=SC2086
+  "${pin[@]}" python3 experiments/find_walking/find_walking.py --out "$out/c$k" --seed $((seed + k)) \
+      --start "$start" --preset human --stages "20:${GENS:-120}" --restart none \
+      --sigma "${SIGMA:-0.01}" "${bargs[@]}" ${EXTRA:-} > "$out/c$k.log" 2>&1
+  hist="$out/c$k/stage0_20s/history.csv"
+  best=$(python3 -c "import csv,sys; r=list(csv.DictReader(open(sys.argv[1]))); print(min(float(x['best_cost']) for x in r))" "$hist" 2>/dev/null || echo inf)
+  echo "   best cost $best" >> "$out/chain.log"
+  python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) < 100 else 1)" "$best" \
+      || { echo "   no steady walker: stop" >> "$out/chain.log"; break; }
+  start="$out/c$k/stage0_20s/best.toml"; cp "$start" "$out/end.toml"
+  k=$((k + 1))
+done
+echo "== end: $start" >> "$out/chain.log"
