@@ -22,10 +22,12 @@ for b in "$@"; do
       --start "$start" --preset human --stages "20:${GENS:-120}" --restart none \
       --sigma "${SIGMA:-0.01}" "${bargs[@]}" ${EXTRA:-} > "$out/c$k.log" 2>&1
   hist="$out/c$k/stage0_20s/history.csv"
-  best=$(python3 -c "import csv,sys; r=list(csv.DictReader(open(sys.argv[1]))); print(min(float(x['best_cost']) for x in r))" "$hist" 2>/dev/null || echo inf)
-  echo "   best cost $best" >> "$out/chain.log"
-  python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) < 100 else 1)" "$best" \
-      || { echo "   no steady walker: stop" >> "$out/chain.log"; break; }
+  # the stage's best cost, and the most walkers steady in one of its generations
+  read -r best steady < <(python3 -c "import csv,sys; r=list(csv.DictReader(open(sys.argv[1])))
+print(min(float(x['best_cost']) for x in r), max(int(x['n_steady']) for x in r))" "$hist" \
+      2>/dev/null || echo "inf 0")
+  echo "   best cost $best, steady walkers in a generation: at most $steady" >> "$out/chain.log"
+  [ "$steady" -gt 0 ] || { echo "   no steady walker: stop" >> "$out/chain.log"; break; }
   start="$out/c$k/stage0_20s/best.toml"; cp "$start" "$out/end.toml"
   k=$((k + 1))
 done
