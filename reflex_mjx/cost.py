@@ -29,6 +29,9 @@ eq. (6) is kept:
            after; :func:`human_vgrf`): tracking the human curve  [BW^2]; with
            ``vgrf_late_gain`` g != 1 the squared error of tau >= vgrf_late_from
            counts g times (a search that must fix the push-off hump first)
+    knee:  sum over loaded legs of max(0, knee flexion - knee_stance_max)  [rad]
+           (a stance leg that crouches: the double-hump gaits of the
+           yielding-soleus family walk on a knee bent 15-33 deg)
 
 Cadence band (not in SG2013; ``w_cadence`` 0 by default): the steady branch adds
 
@@ -75,9 +78,9 @@ class CostConfig:
         branch is the mean over its segments of |mean forward COM speed in the
         segment - v_k| (:func:`schedule_error`; a segment ends at the next t_k or
         at the end of the walk), in place of |v_avg - v_target|.
-      w_grf, w_stop, w_width, w_trunk, w_ankle, w_vgrf: search-shaping weights (0:
-        the paper's cost); grf_max_bw [BW], min_width [m], max_width [m] (0: no
-        upper bound, the default), ankle_swing_max [rad]
+      w_grf, w_stop, w_width, w_trunk, w_ankle, w_vgrf, w_knee: search-shaping
+        weights (0: the paper's cost); grf_max_bw [BW], min_width [m], max_width [m]
+        (0: no upper bound, the default), ankle_swing_max [rad], knee_stance_max [rad]
         and vgrf_stance_s (the stance time the human vGRF curve is stretched over
         [s]; 0.66 s, human stance at about 1.3 m/s) set their terms (module doc).
       vgrf_late_gain, vgrf_late_from: the vgrf term's weight on the late stance,
@@ -108,6 +111,8 @@ class CostConfig:
     vgrf_stance_s: float = static_field(default=0.66)  # [s]
     vgrf_late_gain: float = static_field(default=1.0)
     vgrf_late_from: float = static_field(default=0.5)
+    w_knee: float = static_field(default=0.0)
+    knee_stance_max: float = static_field(default=0.2618)  # [rad] 15 deg
     shaping_cap: float = static_field(default=50.0)
     shaping_branches: str = static_field(default="walking")
     v_schedule: tuple = static_field(default=())
@@ -157,7 +162,7 @@ def schedule_error(marks: Array, x_end: Array, t_end: Array, schedule: tuple) ->
     return sum(errs) / len(errs)
 
 
-SHAPING_TERMS = ("grf", "stop", "width", "trunk", "ankle", "vgrf")
+SHAPING_TERMS = ("grf", "stop", "width", "trunk", "ankle", "vgrf", "knee")
 VGRF_SINE_TERMS = 10  # sine series of the human stance vGRF
 
 
@@ -189,7 +194,8 @@ def human_vgrf(tau: Array, n_terms: int = VGRF_SINE_TERMS) -> Array:
 def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: Array,
                   body_weight: float, cfg: CostConfig = CostConfig(),
                   dorsiflexion: Array | None = None, swing: Array | None = None,
-                  stance_time: Array | None = None) -> Array:
+                  stance_time: Array | None = None, knee_flexion: Array | None = None
+                  ) -> Array:
     """Per-step rates of the search-shaping measures, in :data:`SHAPING_TERMS` order.
 
     Args:
@@ -204,9 +210,11 @@ def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: 
         Either None: the ankle rate is 0.
       stance_time: (2,) time since each foot's touchdown [s] (with ``swing``); None:
         the vgrf rate is 0.
+      knee_flexion: (2,) knee flexion per leg [rad] (+ flexed; the MuJoCo knee hinge
+        angle), with ``swing``; None: the knee rate is 0.
 
     Returns:
-      (6,) rates (the cost averages them over the walked time).
+      (7,) rates (the cost averages them over the walked time).
     """
     grf = jnp.sum(jnp.maximum(fz / body_weight - cfg.grf_max_bw, 0.0))
     stop = jnp.sum(stop_torque)
@@ -234,7 +242,11 @@ def shaping_rates(fz: Array, stop_torque: Array, ankle_gap: Array, trunk_rates: 
         else:
             err2 = err**2
         vgrf = jnp.sum((1.0 - swing) * err2)
-    return jnp.stack([grf, stop, width, trunk, ankle, vgrf])
+    if knee_flexion is None or swing is None:
+        knee = jnp.zeros_like(trunk)
+    else:
+        knee = jnp.sum((1.0 - swing) * jnp.maximum(knee_flexion - cfg.knee_stance_max, 0.0))
+    return jnp.stack([grf, stop, width, trunk, ankle, vgrf, knee])
 
 
 def shaping_penalty(integrals: Array, t_walk: Array, cfg: CostConfig = CostConfig()
@@ -242,7 +254,7 @@ def shaping_penalty(integrals: Array, t_walk: Array, cfg: CostConfig = CostConfi
     """Weighted time averages of the shaping rates (``integrals`` = their time
     integrals over the walked time), capped at ``cfg.shaping_cap``."""
     w = jnp.asarray([cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk, cfg.w_ankle,
-                     cfg.w_vgrf], integrals.dtype)
+                     cfg.w_vgrf, cfg.w_knee], integrals.dtype)
     mean = integrals / jnp.maximum(t_walk, 1e-3)
     return jnp.minimum(jnp.sum(w * mean), cfg.shaping_cap)
 
@@ -250,7 +262,7 @@ def shaping_penalty(integrals: Array, t_walk: Array, cfg: CostConfig = CostConfi
 def shaping_enabled(cfg: CostConfig) -> bool:
     """True when any shaping weight is non-zero."""
     return any(w != 0.0 for w in (cfg.w_grf, cfg.w_stop, cfg.w_width, cfg.w_trunk,
-                                  cfg.w_ankle, cfg.w_vgrf))
+                                  cfg.w_ankle, cfg.w_vgrf, cfg.w_knee))
 
 
 def cost_of_transport(energy: Array, mass: float, distance: Array,

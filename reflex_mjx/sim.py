@@ -643,21 +643,26 @@ def _shaping_rates(env: Env, d: mjx.Data, cout: contact.ContactOutput, tau_lim: 
     term the dorsiflexion at the step's start of legs whose foot load is at most the
     steady test's contact threshold (the trunk rates are those after the step), the
     vgrf term the vertical force of loaded feet against the human curve at their
-    time since touchdown at the step's start."""
+    time since touchdown at the step's start, the knee term the knee flexion at the
+    step's start of loaded legs."""
     left = jnp.stack([-heading[1], heading[0]])
     gap = vec.dot(p_ankle[0, :2] - p_ankle[1, :2], left)
     _, dpitch, _, droll, _, _ = _trunk_angles(d, env.spec)
-    dorsi = swing = stance_time = None  # rates left 0 (and free) with their weights 0
-    if env.cfg.cost.w_ankle != 0.0 or env.cfg.cost.w_vgrf != 0.0:
+    c = env.cfg.cost
+    dorsi = swing = stance_time = knee = None  # rates left 0 (and free) with their weights 0
+    if c.w_ankle != 0.0 or c.w_vgrf != 0.0 or c.w_knee != 0.0:
         swing = (load <= env.cfg.steady.contact_threshold).astype(phi.dtype)
-    if env.cfg.cost.w_ankle != 0.0:
+    if c.w_ankle != 0.0:
         dorsi = joints.from_paper_angles(phi)[:, constants.ANKLE]
-    if env.cfg.cost.w_vgrf != 0.0:
+    if c.w_vgrf != 0.0:
         stance_time = ground_time
+    if c.w_knee != 0.0:
+        knee = joints.from_paper_angles(phi)[:, constants.KNEE]
     return cost.shaping_rates(cout.foot_force[:, 2], jnp.abs(tau_lim), gap,
                               jnp.stack([dpitch, droll]),
-                              env.spec.total_mass * constants.GRAVITY, env.cfg.cost,
-                              dorsiflexion=dorsi, swing=swing, stance_time=stance_time)
+                              env.spec.total_mass * constants.GRAVITY, c,
+                              dorsiflexion=dorsi, swing=swing, stance_time=stance_time,
+                              knee_flexion=knee)
 
 
 # ---------------------------------------------------------------------------

@@ -116,7 +116,7 @@ def test_shaping_rates_and_penalty():
     bw = 80.0 * 9.81
     r = cost.shaping_rates(jnp.array([2.0 * bw, 0.5 * bw]), jnp.array([3.0, 1.0]),
                            jnp.asarray(0.01), jnp.array([0.5, 1.0]), bw, cfg)
-    np.testing.assert_allclose(np.asarray(r), [0.7, 4.0, 0.04, 1.25, 0.0, 0.0], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(r), [0.7, 4.0, 0.04, 1.25, 0.0, 0.0, 0.0], rtol=1e-5)
     pen = cost.shaping_penalty(r * 10.0, jnp.asarray(10.0), cfg)  # constant rates
     assert float(pen) == pytest.approx(7.0 + 2.0 + 8.0 + 2.5, rel=1e-5)
     capped = cost.shaping_penalty(r * 1e4, jnp.asarray(10.0), cfg)
@@ -140,20 +140,29 @@ def test_width_shaping_upper_bound():
                            cost.CostConfig(min_width=0.05, max_width=0.04))
 
 
-def test_ankle_shaping_counts_swing_dorsiflexion_above_the_bound():
-    cfg = cost.CostConfig(w_ankle=3.0, ankle_swing_max=0.1)
+@pytest.mark.parametrize("term, opts, angle_kw, counted", [
+    ("ankle", {"w_ankle": 3.0, "ankle_swing_max": 0.1}, "dorsiflexion", "swing"),
+    ("knee", {"w_knee": 3.0, "knee_stance_max": 0.1}, "knee_flexion", "stance"),
+])
+def test_angle_shaping_counts_the_angle_above_its_bound(term, opts, angle_kw, counted):
+    """ankle: swing dorsiflexion above ankle_swing_max; knee: stance knee flexion above
+    knee_stance_max; each rate is 0 below its bound, on the other legs and without its
+    angle."""
+    cfg = cost.CostConfig(**opts)
+    i = cost.SHAPING_TERMS.index(term)
     bw = 80.0 * 9.81
     args = (jnp.array([bw, 0.0]), jnp.zeros(4), jnp.asarray(0.1), jnp.zeros(2), bw, cfg)
-    # left in stance (not counted), right in swing 0.35 rad dorsiflexed: 0.25 over
-    r = cost.shaping_rates(*args, dorsiflexion=jnp.array([0.5, 0.35]),
-                           swing=jnp.array([0.0, 1.0]))
-    assert float(r[4]) == pytest.approx(0.25, rel=1e-6)
-    # plantarflexed or below the bound in swing: nothing
-    r = cost.shaping_rates(*args, dorsiflexion=jnp.array([-0.3, 0.05]),
-                           swing=jnp.array([1.0, 1.0]))
-    assert float(r[4]) == 0.0
+    # the leg the term counts at 0.35 rad (0.25 over), the other one at 0.5 rad
+    legs = jnp.array([0.0, 1.0]) if counted == "swing" else jnp.array([1.0, 0.0])
+    r = cost.shaping_rates(*args, swing=legs, **{angle_kw: jnp.array([0.5, 0.35])})
+    assert float(r[i]) == pytest.approx(0.25, rel=1e-6)
+    # below the bound (or the other way) on the counted legs: nothing
+    r = cost.shaping_rates(*args, swing=jnp.full(2, 1.0 if counted == "swing" else 0.0),
+                           **{angle_kw: jnp.array([-0.3, 0.05])})
+    assert float(r[i]) == 0.0
+    assert float(cost.shaping_rates(*args, swing=legs)[i]) == 0.0
     assert cost.shaping_enabled(cfg)
-    pen = cost.shaping_penalty(jnp.array([0, 0, 0, 0, 0.25 * 4.0, 0]), jnp.asarray(4.0), cfg)
+    pen = cost.shaping_penalty(jnp.zeros(7).at[i].set(0.25 * 4.0), jnp.asarray(4.0), cfg)
     assert float(pen) == pytest.approx(0.75, rel=1e-6)
 
 
@@ -190,7 +199,7 @@ def test_vgrf_shaping_tracks_the_human_curve_on_loaded_feet():
     # without the stance times the term is off
     assert float(cost.shaping_rates(jnp.array([bw, bw]), *args)[5]) == 0.0
     assert cost.shaping_enabled(cfg)
-    pen = cost.shaping_penalty(jnp.array([0, 0, 0, 0, 0, 0.09 * 4.0]), jnp.asarray(4.0), cfg)
+    pen = cost.shaping_penalty(jnp.array([0, 0, 0, 0, 0, 0.09 * 4.0, 0]), jnp.asarray(4.0), cfg)
     assert float(pen) == pytest.approx(0.18, rel=1e-5)
 
 

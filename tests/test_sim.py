@@ -259,26 +259,33 @@ def test_shank_contact_wrench_matches_mujoco_c(phys, nominal, pipeline, fast_com
     np.testing.assert_allclose(np.asarray(s_new.data.qvel), d_c.qvel, atol=2e-3)
 
 
-def test_ankle_shaping_integrates_swing_dorsiflexion(phys, nominal, fast_compile):
-    """The ankle search-shaping integral equals the same sum over the recorded walk:
-    dt x (dorsiflexion - bound) over the legs whose foot is unloaded."""
+@pytest.mark.parametrize("term, bound, joint, counted", [
+    ("ankle", -0.5, "ANKLE", "swing"),  # below any ankle angle: every swing sample counts
+    ("knee", 0.05, "KNEE", "stance"),
+])
+def test_angle_shaping_integrates_the_angle_above_its_bound(phys, nominal, fast_compile,
+                                                            term, bound, joint, counted):
+    """The ankle / knee search-shaping integral equals the same sum over the recorded
+    walk: dt x max(0, angle - bound) over the legs whose foot is unloaded (ankle
+    dorsiflexion) or loaded (knee flexion), from the recorded angles."""
     from reflex_mjx import constants, cost
 
-    bound = -0.5  # [rad] below any ankle angle of the walk: every swing sample counts
+    bound_key = {"ankle": "ankle_swing_max", "knee": "knee_stance_max"}[term]
     env = sim.make_env(sim.with_options(sim.SimConfig(pipeline="lean"),
-                                        **{"cost.w_ankle": 1.0,
-                                           "cost.ankle_swing_max": bound}))
+                                        **{f"cost.w_{term}": 1.0, f"cost.{bound_key}": bound}))
     fn = jax.jit(lambda v: sim.rollout(env, v, phys, 400, record_every=1))
     s, rec = fn.lower(nominal).compile(fast_compile)(nominal)
     q = np.asarray(rec.qpos)[:, constants.QPOS_HINGE0:].reshape(-1, 2, 4)
     # the record holds each step's state after the step and the forces of its start
-    dorsi = np.concatenate([np.asarray(sim.init_state(env, nominal, phys).data.qpos)[
-        None, constants.QPOS_HINGE0:].reshape(1, 2, 4), q[:-1]])[:, :, constants.ANKLE]
+    angle = np.concatenate([np.asarray(sim.init_state(env, nominal, phys).data.qpos)[
+        None, constants.QPOS_HINGE0:].reshape(1, 2, 4), q[:-1]])[:, :, getattr(constants, joint)]
     load = np.linalg.norm(np.asarray(rec.grf)[:, :, :3], axis=-1)
-    swing = load <= env.cfg.steady.contact_threshold
-    assert swing.any() and (~swing).any()
-    want = env.cfg.dt * np.sum(swing * (dorsi - bound))
-    i = cost.SHAPING_TERMS.index("ankle")
+    legs = load <= env.cfg.steady.contact_threshold
+    if counted == "stance":
+        legs = ~legs
+    assert legs.any() and (~legs).any() and (angle[legs] > bound).any()
+    want = env.cfg.dt * np.sum(legs * np.maximum(angle - bound, 0.0))
+    i = cost.SHAPING_TERMS.index(term)
     np.testing.assert_allclose(float(s.shaping[i]), want, rtol=1e-4)
     assert float(s.shaping[i]) > 0
 
