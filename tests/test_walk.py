@@ -7,6 +7,7 @@ from reflex_mjx import api, params, population, sim
 
 WALK = params.ASSETS / "params" / "walk_1p3.toml"
 TIGHTROPE = params.ASSETS / "params" / "walk_1p3_tightrope.toml"  # shipped until 2026-12-17
+DOUBLE_HUMP = params.ASSETS / "params" / "walk_doublehump.toml"  # slower, a late push-off hump
 FUSED = sim.with_options(sim.SimConfig(), pipeline="fused")  # the package default
 WALK_CFG = sim.with_options(FUSED, **params.load_sim_options(WALK))  # the file's model
 
@@ -37,7 +38,9 @@ def test_shipped_parameters_walk_20_s_steadily_at_1p3():
     (TIGHTROPE, 4, ("off",), 4),
     # measured 2026-12-21: 8 of 8 walk and are steady on both paths (the gait shipped
     # before it: 8 and 7 steady; walk_1p3_s2 as it was until 2026-12-23: 4 and 7)
-    (WALK, 8, ("auto", "off"), 6)])
+    (WALK, 8, ("auto", "off"), 6),
+    # measured 2026-12-24: 8 of 8 walk, 8 and 7 steady
+    (DOUBLE_HUMP, 8, ("auto", "off"), 6)])
 def test_gait_survives_perturbed_initial_states(path, n, kernels, min_steady):
     """Walking is a property of the gait, not of float rounding: every one of n walkers
     started from initial conditions moved by 1 % of their ranges walks the 20 s, on
@@ -99,6 +102,20 @@ KNOWN_MISSES = {0.0005: frozenset(_MISSED | {"forward speed [m/s]"}),
                 0.000125: frozenset(_MISSED)}
 
 
+def _target_checks(path, dt):
+    """The gait at ``path`` walked alone for 20 s at ``dt`` under its model options
+    (`reflex-mjx simulate --params PATH --duration 20`): its summary and the checks of
+    every target of gaitlab.TARGETS, by name."""
+    from reflex_mjx import gait, gaitlab
+
+    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
+    res = api.simulate(str(path), duration=20.0, cfg=cfg,
+                       record_every=max(1, int(round(0.002 / dt))))
+    s = dict(res.summary)
+    s.update(gait.metrics(res.record, cfg))
+    return s, {c["name"]: c for c in gaitlab.check_targets(s)}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("dt", [0.0005, 0.00025, 0.000125])
 def test_shipped_gait_meets_the_human_like_targets(dt):
@@ -106,17 +123,36 @@ def test_shipped_gait_meets_the_human_like_targets(dt):
     0.5 ms and 0.25 ms, with the file's model options, against every target of
     gaitlab.TARGETS (speed, step width, ankle gap, ML medial part, double hump,
     AP peaks, knee stop, stance, cadence, CoT, GRF correlations)."""
-    from reflex_mjx import gait, gaitlab
-
-    cfg = sim.with_options(WALK_CFG, dt=dt)
-    res = api.simulate(str(WALK), duration=20.0, cfg=cfg,
-                       record_every=max(1, int(round(0.002 / dt))))
-    s = dict(res.summary)
-    s.update(gait.metrics(res.record, cfg))
-    checks = {c["name"]: c for c in gaitlab.check_targets(s)}
+    _, checks = _target_checks(WALK, dt)
     failed = {n: c["value"] for n, c in checks.items()
               if not c["ok"] and n not in KNOWN_MISSES[dt]}
     assert not failed, failed
+
+
+# walk_doublehump's misses (measured 2026-12-24: 1.081 / 1.048 / 1.062 m/s; step width
+# 0.126 / 0.153 / 0.151 m at 0.5 / 0.25 / 0.125 ms)
+_DH_MISSED = {"forward speed [m/s]", "CoT, muscles [J/(kg m)]",
+              "vGRF correlation with human", "AP GRF correlation with human"}
+DH_KNOWN_MISSES = {0.0005: frozenset(_DH_MISSED),
+                   0.00025: frozenset(_DH_MISSED | {"step width [m]"}),
+                   0.000125: frozenset(_DH_MISSED | {"step width [m]"})}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", [0.0005, 0.00025, 0.000125])
+def test_double_hump_gait_keeps_its_late_push_off_hump(dt):
+    """assets/params/walk_doublehump.toml alone for 20 s: steady at 1.0-1.15 m/s, every
+    target of gaitlab.TARGETS met but its known misses, and the push-off peak late in
+    stance (after 65 %) with the trough in mid-stance (after 25 %), not the dip after a
+    forefoot slap."""
+    s, checks = _target_checks(DOUBLE_HUMP, dt)
+    assert not s["fell"] and s["steady"], dt
+    assert 1.0 <= s["speed_mps"][0] <= 1.15, s["speed_mps"]
+    failed = {n: c["value"] for n, c in checks.items()
+              if not c["ok"] and n not in DH_KNOWN_MISSES[dt]}
+    assert not failed, failed
+    assert s["vgrf_pushoff_peak_bw_pct"] >= 65.0, s["vgrf_pushoff_peak_bw_pct"]
+    assert s["vgrf_midstance_trough_bw_pct"] >= 25.0, s["vgrf_midstance_trough_bw_pct"]
 
 
 def _walk_speed_gait(name, dt):
