@@ -259,6 +259,8 @@ def cmd_optimize(args) -> int:
             kw[k] = v
     if args.check_dt is not None:
         kw["check_dts"] = tuple(args.check_dt)
+    if args.check_kernel is not None:
+        kw["check_kernels"] = tuple(args.check_kernel)
     if args.v_target is not None:
         kw["v_target"] = tuple(args.v_target)
     if args.groups is not None:
@@ -283,8 +285,9 @@ def cmd_optimize(args) -> int:
         kw["v_target"] = tuple(kw["v_target"])
     if "groups" in kw:
         kw["groups"] = tuple(kw["groups"])
-    if "check_dts" in kw:
-        kw["check_dts"] = tuple(kw["check_dts"])
+    for k in ("check_dts", "check_kernels"):
+        if k in kw:
+            kw[k] = tuple(kw[k])
     try:
         cfg = optimize.OptimizeConfig(**kw)
         cfg.validate()
@@ -300,6 +303,7 @@ def cmd_optimize(args) -> int:
             "groups": tuple(old["optimize"]["groups"]),
             "sim_options": tuple(tuple(x) for x in old["optimize"].get("sim_options", ())),
             "check_dts": tuple(old["optimize"].get("check_dts", ())),
+            "check_kernels": tuple(old["optimize"].get("check_kernels", ())),
             **{k: tuple(tuple(x) for x in old["optimize"].get(k, ()))
                for k in ("bounds", "pushes")},
             **({"generations": args.generations} if args.generations else {}),
@@ -467,6 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check-dt", dest="check_dt", type=_positive("check-dt"), nargs="+",
                    metavar="DT", help="also simulate every individual at these time steps "
                    "[s]; the cost is the worst over all rollouts (e.g. 0.00025)")
+    p.add_argument("--check-kernel", dest="check_kernel", choices=_STEP_KERNELS, nargs="+",
+                   metavar="KERNEL", help="also simulate every individual on these step "
+                   "kernels (e.g. off: the XLA step); the cost is the worst over all rollouts")
     p.add_argument("--step-kernel", dest="step_kernel", choices=_STEP_KERNELS,
                    help=_STEP_KERNEL_HELP)
     p.add_argument("--devices", type=_pos_int("devices"), help="local devices to use")

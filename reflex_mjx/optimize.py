@@ -83,6 +83,11 @@ class OptimizeConfig:
         Selects gaits that do not depend on the step size: a gait found at
         0.5 ms alone can fall in the converged (0.25 ms and finer) dynamics
         (benchmarks/RESULTS.md, time step).
+      check_kernels: further step kernels (``step_kernel`` modes, e.g. ("off",),
+        the XLA step) on which every individual is also simulated, unperturbed at
+        ``dt``; its cost is the worst over all its rollouts. Selects gaits that do
+        not walk on one kernel's float rounding alone: a best held by the C kernel's
+        rollouts can fall alone on the XLA step (experiments/README.md, session 8).
       unroll: ``lax.scan`` unroll factor of the rollout (None =
         :func:`reflex_mjx.population.default_unroll`).
       slope: ground incline as rise over run (+ uphill along +x); 0 = level. The
@@ -119,6 +124,7 @@ class OptimizeConfig:
     robust_noise: float = 0.01
     unroll: int | None = None
     check_dts: tuple = ()
+    check_kernels: tuple = ()
     step_kernel: str = "auto"
     slope: float = 0.0
     pushes: tuple = ()
@@ -150,6 +156,10 @@ class OptimizeConfig:
             if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
                 raise ValueError(f"check_dts must be positive time steps, got {h!r}")
         select.check_step_kernel_mode(self.step_kernel)
+        for k in self.check_kernels:
+            if not isinstance(k, str):
+                raise ValueError(f"check_kernels must be step-kernel modes, got {k!r}")
+            select.check_step_kernel_mode(k)
         if not (math.isfinite(self.slope) and abs(self.slope) <= MAX_SLOPE):
             raise ValueError(f"slope must be a rise over run within +-{MAX_SLOPE}, "
                              f"got {self.slope}")
@@ -324,8 +334,8 @@ class Optimizer:
 
     def population_eval(self):
         """The generation's evaluation, (P, 48) values -> (P,) summaries: the robust
-        replicas at ``dt`` and one rollout per ``check_dts`` entry, each individual
-        scored by its worst. Not jitted."""
+        replicas at ``dt``, one rollout per ``check_dts`` entry and one per
+        ``check_kernels`` entry, each individual scored by its worst. Not jitted."""
         offsets = population.replica_offsets(self.table, self.cfg.robust,
                                              self.cfg.robust_noise, self.cfg.seed)
         unroll = self.cfg.unroll or population.default_unroll()
@@ -340,12 +350,14 @@ class Optimizer:
             evaluate = population.make_population_eval(
                 self.env, self.phys, self.n_steps, self.n_devices, self.cfg.chunk,
                 offsets=offsets, unroll=unroll, step_kernel=sk)
-        if not self.check_envs:
+        checks = ([(env, n, sk) for env, n in self.check_envs]
+                  + [(self.env, self.n_steps, k) for k in self.cfg.check_kernels])
+        if not checks:
             return evaluate
         return population.worst_of([evaluate] + [
             population.make_population_eval(env, self.phys, n, self.n_devices, self.cfg.chunk,
-                                            unroll=unroll, step_kernel=sk)
-            for env, n in self.check_envs])
+                                            unroll=unroll, step_kernel=k)
+            for env, n, k in checks])
 
     def _es(self, popsize: int):
         """The CMA-ES strategy of ``popsize`` and its parameters."""

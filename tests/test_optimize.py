@@ -174,6 +174,44 @@ def test_check_dts_cost_is_worst_over_step_sizes(tmp_path):
     np.testing.assert_allclose(c, np.maximum(a, b))
 
 
+def _kernel_check_optimizer(tmp_path, monkeypatch):
+    """An optimizer with check_kernels=("off",) on the C kernel, its combined
+    evaluation, the real population-eval builder and the kernels it was called with."""
+    opt = optimize.Optimizer(_cfg(check_kernels=("off",), step_kernel="c"),
+                             params.default_table().nominal, tmp_path / "k",
+                             log=lambda *_: None)
+    real, kernels = population.make_population_eval, []
+
+    def spy(*a, **kw):
+        kernels.append(kw.get("step_kernel"))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(population, "make_population_eval", spy)
+    return opt, opt.population_eval(), real, kernels
+
+
+def test_check_kernels_add_one_evaluation_per_kernel(tmp_path, monkeypatch):
+    """check_kernels=("off",) adds an evaluation on the XLA step after the main one
+    (the C kernel here); an unknown kernel is one clear error."""
+    with pytest.raises(ValueError, match="bogus"):
+        _cfg(check_kernels=("bogus",)).validate()
+    _, _, _, kernels = _kernel_check_optimizer(tmp_path, monkeypatch)
+    assert kernels == ["c", "off"]
+
+
+@pytest.mark.slow
+def test_check_kernels_cost_is_worst_over_kernels(tmp_path, monkeypatch):
+    """The combined cost is each individual's worst of its C-kernel and XLA rollouts."""
+    opt, combined, real, _ = _kernel_check_optimizer(tmp_path, monkeypatch)
+    off = np.clip(opt.start + population.replica_offsets(opt.table, 3, 0.05, seed=1),
+                  opt.table.lo, opt.table.hi)
+    pop = jnp.asarray(off, jnp.float32)
+    a, b, c = (np.asarray(jax.jit(f)(pop)["cost"]) for f in (
+        real(opt.env, opt.phys, opt.n_steps, step_kernel="c"),
+        real(opt.env, opt.phys, opt.n_steps, step_kernel="off"), combined))
+    np.testing.assert_allclose(c, np.maximum(a, b))
+
+
 def test_tampered_checkpoints_are_refused(tmp_path, capsys):
     """A checkpoint is arrays and JSON: a pickle, an object array, a changed shape or
     missing counters are refused with one clear error, and nothing is executed."""

@@ -63,6 +63,9 @@ def main(argv=None):
     ap.add_argument("--check-dt", type=float, nargs="+", default=(),
                     help="also simulate every individual at these time steps [s]; "
                          "its cost is the worst over all rollouts")
+    ap.add_argument("--check-kernel", nargs="+", default=(), metavar="KERNEL",
+                    help="also simulate every individual on these step kernels (e.g. off: "
+                         "the XLA step); its cost is the worst over all rollouts")
     ap.add_argument("--v-target", type=float, default=1.3,
                     help="target forward speed of the cost [m/s]")
     ap.add_argument("--slope", type=float, default=0.0,
@@ -113,6 +116,7 @@ def main(argv=None):
                                       duration=float(dur), robust=args.robust,
                                       robust_noise=args.robust_noise,
                                       check_dts=tuple(args.check_dt),
+                                      check_kernels=tuple(args.check_kernel),
                                       restart=args.restart, n_runs=args.runs,
                                       step_kernel=args.step_kernel,
                                       v_target=(args.v_target, 0.0), slope=args.slope,
