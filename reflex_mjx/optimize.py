@@ -157,8 +157,6 @@ class OptimizeConfig:
                 raise ValueError(f"check_dts must be positive time steps, got {h!r}")
         select.check_step_kernel_mode(self.step_kernel)
         for k in self.check_kernels:
-            if not isinstance(k, str):
-                raise ValueError(f"check_kernels must be step-kernel modes, got {k!r}")
             select.check_step_kernel_mode(k)
         if not (math.isfinite(self.slope) and abs(self.slope) <= MAX_SLOPE):
             raise ValueError(f"slope must be a rise over run within +-{MAX_SLOPE}, "

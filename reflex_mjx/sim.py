@@ -652,12 +652,12 @@ def _shaping_rates(env: Env, d: mjx.Data, cout: contact.ContactOutput, tau_lim: 
     dorsi = swing = stance_time = knee = None  # rates left 0 (and free) with their weights 0
     if c.w_ankle != 0.0 or c.w_vgrf != 0.0 or c.w_knee != 0.0:
         swing = (load <= env.cfg.steady.contact_threshold).astype(phi.dtype)
-    if c.w_ankle != 0.0:
-        dorsi = joints.from_paper_angles(phi)[:, constants.ANKLE]
+    if c.w_ankle != 0.0 or c.w_knee != 0.0:
+        q = joints.from_paper_angles(phi)
+        dorsi = q[:, constants.ANKLE] if c.w_ankle != 0.0 else None
+        knee = q[:, constants.KNEE] if c.w_knee != 0.0 else None
     if c.w_vgrf != 0.0:
         stance_time = ground_time
-    if c.w_knee != 0.0:
-        knee = joints.from_paper_angles(phi)[:, constants.KNEE]
     return cost.shaping_rates(cout.foot_force[:, 2], jnp.abs(tau_lim), gap,
                               jnp.stack([dpitch, droll]),
                               env.spec.total_mass * constants.GRAVITY, c,

@@ -102,17 +102,25 @@ KNOWN_MISSES = {0.0005: frozenset(_MISSED | {"forward speed [m/s]"}),
                 0.000125: frozenset(_MISSED)}
 
 
-def _target_checks(path, dt):
+def _walk_alone(path, dt):
     """The gait at ``path`` walked alone for 20 s at ``dt`` under its model options
-    (`reflex-mjx simulate --params PATH --duration 20`): its summary and the checks of
-    every target of gaitlab.TARGETS, by name."""
-    from reflex_mjx import gait, gaitlab
+    (`reflex-mjx simulate --params PATH --duration 20`): its summary and its
+    gait.metrics."""
+    from reflex_mjx import gait
 
     cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
     res = api.simulate(str(path), duration=20.0, cfg=cfg,
                        record_every=max(1, int(round(0.002 / dt))))
-    s = dict(res.summary)
-    s.update(gait.metrics(res.record, cfg))
+    return res.summary, gait.metrics(res.record, cfg)
+
+
+def _target_checks(path, dt):
+    """:func:`_walk_alone`'s summary merged with its metrics, and the checks of every
+    target of gaitlab.TARGETS on it, by name."""
+    from reflex_mjx import gaitlab
+
+    summary, metrics = _walk_alone(path, dt)
+    s = {**summary, **metrics}
     return s, {c["name"]: c for c in gaitlab.check_targets(s)}
 
 
@@ -159,15 +167,9 @@ def _walk_speed_gait(name, dt):
     """assets/params/NAME walked alone for 20 s at ``dt`` under its model options: the
     summary and the stride speed (gait.metrics) [m/s]; asserts it neither fell nor
     failed the paper's steady test."""
-    from reflex_mjx import gait
-
-    path = params.ASSETS / "params" / name
-    cfg = sim.with_options(FUSED, dt=dt, **params.load_sim_options(path))
-    res = api.simulate(str(path), duration=20.0, cfg=cfg,
-                       record_every=max(1, int(round(0.002 / dt))))
-    s = res.summary
+    s, metrics = _walk_alone(params.ASSETS / "params" / name, dt)
     assert not s["fell"] and s["steady"]
-    return s, gait.metrics(res.record, cfg)["gait_speed_mps"]
+    return s, metrics["gait_speed_mps"]
 
 
 @pytest.mark.slow
