@@ -12,6 +12,8 @@ the stance-mean vertical GRF against the human curve (Fukuchi 2018 mean, as in
   whether the ankle is in its dorsiflexion stop, TA activation, and the foot's forward
   and downward heel speed.
 
+Its sibling ``vgrf_error_split.py`` gives the squared error per stance phase instead.
+
     python experiments/human_gait/landing.py assets/params/walk_doublehump.toml \
         assets/params/walk_1p3.toml --dt 0.0005 --out results/landing.jsonl
 """
@@ -35,7 +37,7 @@ def main(argv=None):
         ap.error("--split must lie between 0 and 100 %")
     import numpy as np
 
-    from reflex_mjx import api, constants, gait, gaitlab, human, joints, params, sim
+    from reflex_mjx import api, cli, constants, gait, gaitlab, human, joints, sim
 
     ta = constants.MUSCLE_INDEX["TA"]
     knee, ankle = gaitlab.ANGLES.index("knee_flexion"), gaitlab.ANGLES.index(
@@ -44,7 +46,7 @@ def main(argv=None):
     dorsi_stop = math.pi / 2 - float(joints.default_limit_params().lo[constants.ANKLE])
     rows = []
     for path in args.params:
-        cfg = sim.with_options(sim.SimConfig(), dt=args.dt, **params.load_sim_options(path))
+        cfg = sim.with_options(sim.SimConfig(), dt=args.dt, **cli.file_options(path))
         t0 = time.time()
         res = api.simulate(path, duration=args.duration, cfg=cfg,
                            record_every=max(1, round(0.002 / args.dt)))
