@@ -76,6 +76,12 @@ class ContactOptions:
       normal_factor_max: upper bound of the normal velocity factor
         1 - zdot/zdot_max (inf: the law of D.1, whose factor reaches about 11 at
         a 0.3 m/s touchdown; a bound limits the damping of the impact).
+      normal_stiffness_scale: factor on the normal stiffness k_z of spec D.1,
+        on its spring and its damping alike (1: the paper's 81.5 kN/m). Not in
+        SG2013: a crude stand-in for the heel pad and the soft tissue that the
+        rigid segments lack (the paper blames those for its exaggerated early
+        stance forces). Below 1 the foot sinks deeper and the forefoot lands
+        slower.
       legs: contact between the two legs (not in SG2013, whose legs pass through
         each other): "none" (the seed's model), "ankles" (the ankles are
         spheres that push each other apart, :func:`leg_force`) or "shanks"
@@ -92,6 +98,7 @@ class ContactOptions:
     stick_clamp: bool = static_field(default=True)
     smooth_width: float = static_field(default=0.0)
     normal_factor_max: float = static_field(default=math.inf)
+    normal_stiffness_scale: float = static_field(default=1.0)
     legs: str = static_field(default="none")
     leg_distance: float = static_field(default=0.08)
     leg_stiffness: float = static_field(default=2.0e4)
@@ -355,8 +362,14 @@ def forces(state: ContactState, p_center: Array, v_center: Array, p_virtual: Arr
     if math.isfinite(opts.normal_factor_max):  # a bound: no zdot dependence above it
         linear = linear & (fac <= opts.normal_factor_max)
         fac = jnp.minimum(fac, opts.normal_factor_max)
-    fn = cp.k_z * depth_eff * jnp.maximum(0.0, fac)
-    damping = jnp.where(linear, cp.k_z * depth_eff / cp.zdot_max, 0.0)
+    k_z = cp.k_z  # the default step's source stays as it was
+    if opts.normal_stiffness_scale != 1.0:
+        if not opts.normal_stiffness_scale > 0.0:
+            raise ValueError("contact.normal_stiffness_scale must be > 0, got "
+                             f"{opts.normal_stiffness_scale!r}")
+        k_z = cp.k_z * opts.normal_stiffness_scale
+    fn = k_z * depth_eff * jnp.maximum(0.0, fac)
+    damping = jnp.where(linear, k_z * depth_eff / cp.zdot_max, 0.0)
     in_contact = depth > 0.0
     fn_pt = jnp.broadcast_to(0.5 * fn[..., None], fn.shape + (2,))  # (2, 2, 2) per point
 

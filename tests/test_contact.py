@@ -466,3 +466,28 @@ def test_normal_factor_cap_limits_impact_damping():
     np.testing.assert_allclose(np.asarray(out.normal), k * 11.0, rtol=1e-4)
     np.testing.assert_allclose(np.asarray(cap.normal), k * 3.0, rtol=1e-4)
     np.testing.assert_allclose(np.asarray(cap.damping), 0.0)  # no implicit part when capped
+
+
+def test_normal_stiffness_scale_scales_spring_and_damping():
+    from reflex_mjx import contact as c
+
+    cp = c.default_params(jnp.float32)
+    ground = c.ground_from_slope(0.0, 0.0, jnp.float32)
+    pc = jnp.zeros((2, 2, 3)).at[..., 2].set(-0.01)  # 1 cm deep
+    vc = jnp.zeros((2, 2, 3)).at[..., 2].set(-0.06)  # factor 1 + 0.06 / 0.03 = 3
+    pv = jnp.zeros((2, 2, 2, 3)).at[..., 2].set(-0.01)
+    vv = jnp.zeros((2, 2, 2, 3)).at[..., 2].set(-0.06)
+    st = c.init_state(pv)
+    _, ref = c.forces(st, pc, vc, pv, vv, cp, ground)
+    _, one = c.forces(st, pc, vc, pv, vv, cp, ground, c.ContactOptions(normal_stiffness_scale=1.0))
+    _, soft = c.forces(st, pc, vc, pv, vv, cp, ground,
+                       c.ContactOptions(normal_stiffness_scale=0.6))
+    np.testing.assert_array_equal(np.asarray(one.normal), np.asarray(ref.normal))
+    np.testing.assert_allclose(np.asarray(ref.normal), float(cp.k_z) * 0.01 * 3.0, rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(soft.normal), 0.6 * np.asarray(ref.normal), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(soft.damping), 0.6 * np.asarray(ref.damping),
+                               rtol=1e-5)
+    assert float(np.min(ref.damping)) > 0.0
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="normal_stiffness_scale"):
+            c.forces(st, pc, vc, pv, vv, cp, ground, c.ContactOptions(normal_stiffness_scale=bad))

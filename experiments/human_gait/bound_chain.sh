@@ -6,6 +6,12 @@
 #
 #   bash experiments/human_gait/bound_chain.sh OUT START SEED "S0_SOL=0:0.045" "S0_SOL=0:0.035 l_off_TA=0.64:1.2"
 #
+# A stage's word whose name has a dot is a model or cost option (--set), not a bound, so a
+# chain can also walk a model option step by step:
+#
+#   bash experiments/human_gait/bound_chain.sh OUT START SEED contact.normal_stiffness_scale=0.9 \
+#       contact.normal_stiffness_scale=0.8
+#
 # Every stage is find_walking.py --preset human --stages 20:$GENS --restart none --sigma
 # $SIGMA (defaults 120 and 0.01) plus $EXTRA; CORES (taskset list) pins it. OUT/cK/ holds stage
 # K, OUT/cK.log its log, OUT/chain.log the chain's summary, OUT/end.toml the last steady best.
@@ -15,7 +21,10 @@ mkdir -p "$out"
 pin=(); [ -n "${CORES:-}" ] && pin=(taskset -c "$CORES")
 k=0
 for b in "$@"; do
-  bargs=(); for x in $b; do bargs+=(--bounds "$x"); done
+  bargs=()
+  for x in $b; do
+    case "${x%%=*}" in *.*) bargs+=(--set "$x");; *) bargs+=(--bounds "$x");; esac
+  done
   echo "== stage $k: $b, from $start" >> "$out/chain.log"
   # shellcheck disable=SC2086
   "${pin[@]}" python3 experiments/find_walking/find_walking.py --out "$out/c$k" --seed $((seed + k)) \
