@@ -273,10 +273,12 @@ def test_angle_shaping_integrates_the_angle_above_its_bound(phys, nominal, fast_
     bound_key = {"ankle": "ankle_swing_max", "knee": "knee_stance_max"}[term]
     env = sim.make_env(sim.with_options(sim.SimConfig(pipeline="lean"),
                                         **{f"cost.w_{term}": 1.0, f"cost.{bound_key}": bound}))
-    # the start state inside the same jit: op by op, init_state takes tens of seconds
-    fn = jax.jit(lambda v: (sim.init_state(env, v, phys).data.qpos,
-                            sim.rollout(env, v, phys, 400, record_every=1)))
-    q0, (s, rec) = fn.lower(nominal).compile(fast_compile)(nominal)
+    def run(v):  # rollout() in its two parts, returning the start state too (in the jit:
+        # op by op, init_state takes tens of seconds)
+        s0 = sim.init_state(env, v, phys)
+        return s0.data.qpos, sim.advance(env, v, phys, s0, 400, record_every=1)
+
+    q0, (s, rec) = jax.jit(run).lower(nominal).compile(fast_compile)(nominal)
     q = np.asarray(rec.qpos)[:, constants.QPOS_HINGE0:].reshape(-1, 2, 4)
     # the record holds each step's state after the step and the forces of its start
     angle = np.concatenate([np.asarray(q0)[None, constants.QPOS_HINGE0:].reshape(1, 2, 4),
